@@ -80,7 +80,22 @@ pub fn lambda_max(j: &DMatrix<f64>) -> f64 {
 /// Real modal matrix V of J (columns: real eigenvectors, and (Re w, Im w) for each complex
 /// pair), or `None` if J is (numerically) not diagonalizable.
 pub fn real_modal_matrix(j: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    real_modal_decomposition(j).map(|(v, _)| v)
+}
+
+/// One diagonal block of the real modal form V⁻¹JV.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum ModalBlock {
+    /// A real eigenvalue λ: a 1×1 block.
+    Real(f64),
+    /// A complex pair a ± ib: the 2×2 block [[a, b], [−b, a]] on columns (Re w, Im w).
+    Pair(f64, f64),
+}
+
+/// [`real_modal_matrix`] with the blocks of V⁻¹JV in column order.
+fn real_modal_decomposition(j: &DMatrix<f64>) -> Option<(DMatrix<f64>, Vec<ModalBlock>)> {
     let q = j.nrows();
+    let mut blocks = Vec::with_capacity(q);
     let ev = eigenvalues(j);
     let mut cols: Vec<nalgebra::DVector<f64>> = Vec::with_capacity(q);
     let mut i = 0;
@@ -102,6 +117,7 @@ pub fn real_modal_matrix(j: &DMatrix<f64>) -> Option<DMatrix<f64>> {
                 let w = ker.column(c).into_owned();
                 let nrm = w.norm();
                 cols.push(w / nrm.max(f64::MIN_POSITIVE));
+                blocks.push(ModalBlock::Real(z.re));
             }
             i += cluster;
         } else if z.im > 0.0 {
@@ -127,6 +143,7 @@ pub fn real_modal_matrix(j: &DMatrix<f64>) -> Option<DMatrix<f64>> {
             if scale > 0.0 {
                 cols.push(wr / scale);
                 cols.push(wi / scale);
+                blocks.push(ModalBlock::Pair(a, b));
             }
             i += 1;
         } else {
@@ -140,7 +157,7 @@ pub fn real_modal_matrix(j: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     }
     let v = DMatrix::from_columns(&cols);
     let r = numerical_rank(&v);
-    (r.rank == q && cond(&v) <= MODAL_COND_MAX).then_some(v)
+    (r.rank == q && cond(&v) <= MODAL_COND_MAX).then_some((v, blocks))
 }
 
 fn kernel_with_tol(m: &DMatrix<f64>, tol: f64) -> DMatrix<f64> {
@@ -169,13 +186,119 @@ fn kernel_with_tol(m: &DMatrix<f64>, tol: f64) -> DMatrix<f64> {
     if cols.is_empty() { DMatrix::zeros(n, 0) } else { DMatrix::from_columns(&cols) }
 }
 
-/// g(t) = ‖exp(Jt)‖·exp(−λmax t).
-fn g(j: &DMatrix<f64>, lmax: f64, t: f64) -> f64 {
-    // exp((J − λmax I)t) directly: the same quantity without overflowing e^{−λmax t}.
-    let q = j.nrows();
-    let shifted = (j - DMatrix::<f64>::identity(q, q) * lmax) * t;
-    let v = norm2(&expm(&shifted));
-    if v.is_finite() { v } else { f64::INFINITY }
+/// g(t) = ‖exp(Jt)‖·exp(−λmax t), evaluated many times for one J (SPEC §4, Lemma 4 (18)).
+///
+/// When J has a real modal decomposition J = V·Λᵣ·V⁻¹ with κ(V) ≤ [`MODAL_COND_MAX`]
+/// ([`real_modal_matrix`]), exp((J − λmax I)t) = V·exp((Λᵣ − λmax I)t)·V⁻¹ with the block
+/// exponentials in closed form (e^{(λ−λmax)t} for a real λ, e^{(a−λmax)t}·[[cos bt, sin bt],
+/// [−sin bt, cos bt]] for a pair a ± ib): two q×q products per t in preallocated buffers
+/// instead of a Padé-13 exponential, the same value to ≈ κ(V)·ε relative (test:
+/// `modal_evaluation_matches_the_exponential`). Otherwise (defective or ill-conditioned V)
+/// every t takes the matrix exponential of (J − λmax I)t.
+struct TransientEval {
+    lmax: f64,
+    path: EvalPath,
+}
+
+enum EvalPath {
+    Modal { v: DMatrix<f64>, v_inv: DMatrix<f64>, blocks: Vec<ModalBlock>, ve: DMatrix<f64>, m: DMatrix<f64> },
+    Expm { shifted: DMatrix<f64> },
+}
+
+impl TransientEval {
+    fn new(j: &DMatrix<f64>, lmax: f64, modal: Option<(DMatrix<f64>, Vec<ModalBlock>)>) -> Self {
+        let q = j.nrows();
+        let path = modal
+            .and_then(|(v, blocks)| {
+                let v_inv = v.clone().try_inverse()?;
+                // Use the closed form only if V⁻¹JV is the block form to 1e-11·‖J‖ (the
+                // eigenvectors come from kernels found at a looser tolerance).
+                let departure = (&v_inv * j * &v - block_form(&blocks, q)?).norm();
+                (departure <= 1e-11 * norm2(j).max(f64::MIN_POSITIVE)).then(|| EvalPath::Modal {
+                    ve: v.clone(),
+                    m: v.clone(),
+                    v,
+                    v_inv,
+                    blocks,
+                })
+            })
+            .unwrap_or_else(|| EvalPath::Expm { shifted: j - DMatrix::<f64>::identity(q, q) * lmax });
+        Self { lmax, path }
+    }
+
+    fn g(&mut self, t: f64) -> f64 {
+        let lmax = self.lmax;
+        match &mut self.path {
+            EvalPath::Expm { shifted } => {
+                // exp((J − λmax I)t) directly: the same quantity without overflowing e^{−λmax t}.
+                let v = norm2(&expm(&(&*shifted * t)));
+                if v.is_finite() { v } else { f64::INFINITY }
+            }
+            EvalPath::Modal { v, v_inv, blocks, ve, m } => {
+                // ve = V·exp((Λᵣ − λmax I)t), column block by column block.
+                let mut c = 0;
+                for b in blocks.iter() {
+                    match *b {
+                        ModalBlock::Real(l) => {
+                            let e = ((l - lmax) * t).exp();
+                            for r in 0..v.nrows() {
+                                ve[(r, c)] = v[(r, c)] * e;
+                            }
+                            c += 1;
+                        }
+                        ModalBlock::Pair(a, bb) => {
+                            let e = ((a - lmax) * t).exp();
+                            let (sn, cs) = (bb * t).sin_cos();
+                            for r in 0..v.nrows() {
+                                let (x, y) = (v[(r, c)], v[(r, c + 1)]);
+                                ve[(r, c)] = e * (cs * x - sn * y);
+                                ve[(r, c + 1)] = e * (sn * x + cs * y);
+                            }
+                            c += 2;
+                        }
+                    }
+                }
+                m.gemm(1.0, ve, v_inv, 0.0);
+                spectral_norm_small(m)
+            }
+        }
+    }
+}
+
+/// The real block-diagonal matrix Λᵣ of `blocks` (`None` if they do not fill q columns).
+fn block_form(blocks: &[ModalBlock], q: usize) -> Option<DMatrix<f64>> {
+    let mut l = DMatrix::<f64>::zeros(q, q);
+    let mut c = 0;
+    for b in blocks {
+        match *b {
+            ModalBlock::Real(x) if c < q => {
+                l[(c, c)] = x;
+                c += 1;
+            }
+            ModalBlock::Pair(a, bb) if c + 1 < q => {
+                l[(c, c)] = a;
+                l[(c + 1, c + 1)] = a;
+                l[(c, c + 1)] = bb;
+                l[(c + 1, c)] = -bb;
+                c += 2;
+            }
+            _ => return None,
+        }
+    }
+    (c == q).then_some(l)
+}
+
+/// ‖M‖₂ of a square matrix; closed form for q ≤ 2 (for M = [[a, b], [c, d]],
+/// σ₁ = (√((a+d)² + (c−b)²) + √((a−d)² + (b+c)²))/2, free of cancellation), the SVD beyond.
+fn spectral_norm_small(m: &DMatrix<f64>) -> f64 {
+    match m.nrows() {
+        1 => m[(0, 0)].abs(),
+        2 => {
+            let (a, b, c, d) = (m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
+            0.5 * ((a + d).hypot(c - b) + (a - d).hypot(b + c))
+        }
+        _ => norm2(m),
+    }
 }
 
 /// Grid points of [`transient_constant`] (quadratically spaced on [0, horizon]).
@@ -206,8 +329,10 @@ pub fn transient_constant_on_grid(j: &DMatrix<f64>, grid_points: usize) -> Resul
     if !(lmax < 0.0) {
         return Err(TransientError::NotHurwitz { lambda_max: lmax });
     }
-    let modal = real_modal_matrix(j);
-    let kappa_v = modal.as_ref().map(cond);
+    let modal = real_modal_decomposition(j);
+    let kappa_v = modal.as_ref().map(|(v, _)| cond(v));
+    let has_modal = modal.is_some();
+    let mut eval = TransientEval::new(j, lmax, modal);
     // Dominant eigenvalues: within a tolerance relative to |λmax| (not to ‖J‖, which for a
     // strongly non-normal J would merge well-separated eigenvalues).
     let ev = eigenvalues(j);
@@ -226,7 +351,7 @@ pub fn transient_constant_on_grid(j: &DMatrix<f64>, grid_points: usize) -> Resul
     let tk = |k: usize| horizon * (k as f64 / n_grid as f64).powi(2);
     for k in 0..=n_grid {
         let t = tk(k);
-        let v = g(j, lmax, t);
+        let v = eval.g(t);
         vals.push(v);
         if v > best.0 {
             best = (v, t, k);
@@ -243,7 +368,7 @@ pub fn transient_constant_on_grid(j: &DMatrix<f64>, grid_points: usize) -> Resul
     let tail_max = vals[tail_start..].iter().copied().fold(0.0_f64, f64::max);
     let tail_monotone = vals[tail_start..].windows(2).all(|w| w[1] >= w[0]);
     let growing_at_horizon = tail_max > head_max * (1.0 + 1e-6) && tail_monotone;
-    if growing_at_horizon && modal.is_none() {
+    if growing_at_horizon && !has_modal {
         let geometric = if dominant.iter().all(|z| z.im == 0.0) {
             null_space_loose(&(j - DMatrix::identity(q, q) * lmax), cluster_tol)
         } else {
@@ -258,13 +383,13 @@ pub fn transient_constant_on_grid(j: &DMatrix<f64>, grid_points: usize) -> Resul
     for _ in 0..golden_iters {
         let a = hi - phi * (hi - lo);
         let b = lo + phi * (hi - lo);
-        if g(j, lmax, a) > g(j, lmax, b) {
+        if eval.g(a) > eval.g(b) {
             hi = b;
         } else {
             lo = a;
         }
         let mid = 0.5 * (lo + hi);
-        let v = g(j, lmax, mid);
+        let v = eval.g(mid);
         if v > best.0 {
             best = (v, mid, best.2);
         }
@@ -410,5 +535,33 @@ mod tests {
         let t = transient_constant(&dmatrix![-1.0, c; 0.0, -2.0]).unwrap();
         let expected = (1.0_f64 + c * c).sqrt();
         assert!((t.k_star - expected).abs() < 1e-6 * expected, "k* = {}", t.k_star);
+    }
+
+    /// The modal evaluation of g(t) equals the Padé exponential's to 1e-12 relative on J with
+    /// real, complex and strongly non-normal spectra (J = T Λ T⁻¹ for a chosen T), q = 1…5.
+    #[test]
+    fn modal_evaluation_matches_the_exponential() {
+        let cases: Vec<DMatrix<f64>> = vec![
+            nalgebra::dmatrix![-2.0],
+            nalgebra::dmatrix![-1.0, 20.0; 0.0, -3.0],
+            nalgebra::dmatrix![-0.5, 4.0; -4.0, -0.5],
+            nalgebra::dmatrix![-1.0, 5.0, 0.0; -2.0, -1.0, 3.0; 0.0, 0.5, -4.0],
+            nalgebra::dmatrix![-0.2, 1.0, 0.0, 0.0; -30.0, -0.2, 9.0, 0.0; 0.0, 0.0, -2.0, 1.0; 1.0, 0.0, 0.0, -5.0],
+            DMatrix::from_fn(5, 5, |i, k| if i == k { -1.0 - i as f64 } else { ((i * 7 + k * 3) % 5) as f64 - 2.0 }),
+        ];
+        for j in cases {
+            let lmax = lambda_max(&j);
+            assert!(lmax < 0.0, "{j}");
+            let modal = real_modal_decomposition(&j);
+            assert!(modal.is_some(), "expected a modal decomposition of {j}");
+            let mut fast = TransientEval::new(&j, lmax, modal);
+            assert!(matches!(fast.path, EvalPath::Modal { .. }), "closed form refused for {j}");
+            let mut dense = TransientEval::new(&j, lmax, None);
+            for k in 0..200 {
+                let t = 0.05 * k as f64;
+                let (a, b) = (fast.g(t), dense.g(t));
+                assert!((a - b).abs() <= 1e-12 * b.max(1.0), "g({t}) = {a} vs {b} for {j}");
+            }
+        }
     }
 }

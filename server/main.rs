@@ -79,6 +79,10 @@ enum Command {
         /// CPU-heavy computations at once (default: the number of cores).
         #[arg(long)]
         cpu_slots: Option<usize>,
+        /// Entries of the response cache of /api/design, /api/lmi, /api/delay (default 256;
+        /// 0 turns it off, e.g. to measure uncached speed).
+        #[arg(long)]
+        cache_entries: Option<usize>,
     },
 }
 
@@ -142,6 +146,7 @@ fn main() -> ExitCode {
             max_job_steps,
             request_timeout_secs,
             cpu_slots,
+            cache_entries,
         }) => {
             let mut config = ftsmc_studio::api::ServeConfig { addr, data_dir, ..Default::default() };
             if let Some(dir) = web_dir {
@@ -165,6 +170,9 @@ fn main() -> ExitCode {
             }
             if let Some(v) = cpu_slots {
                 l.cpu_slots = v.max(1);
+            }
+            if let Some(v) = cache_entries {
+                l.cache.entries = v;
             }
             run_server(config)
         }

@@ -1452,3 +1452,77 @@ async fn an_lmi_stopped_by_a_limit_is_undecided_on_every_path() {
     req["options"] = json!({"lmi_max_iter": 0});
     post(&s.app, "/api/design", &req).await.problem(422, Some("options.lmi_max_iter"));
 }
+
+// ------------------------------------------------------------------------------------------
+// Response cache
+
+/// `v` without the measured times (`*_ms`) and the `cached` mark: what a cache hit must
+/// reproduce exactly.
+fn without_times(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => Value::Object(
+            m.iter()
+                .filter(|(k, _)| !k.ends_with("_ms") && k.as_str() != "cached")
+                .map(|(k, x)| (k.clone(), without_times(x)))
+                .collect(),
+        ),
+        Value::Array(a) => Value::Array(a.iter().map(without_times).collect()),
+        x => x.clone(),
+    }
+}
+
+/// A repeated request — here with its members in another order — is served from the cache
+/// (`cached: true`) and equals both the first answer and the answer of a studio without a
+/// cache, apart from the measured times.
+#[tokio::test]
+async fn a_cached_response_equals_the_uncached_one() {
+    let on = studio();
+    let off = studio_with(Limits {
+        cache: api::cache::CacheLimits { entries: 0, ..Default::default() },
+        ..Limits::default()
+    });
+    let design = design_request();
+    let reordered: Value = {
+        // The same object with its top-level members reversed.
+        let m = design.as_object().unwrap();
+        let mut pairs: Vec<_> = m.iter().map(|(k, v)| format!("{}:{}", Value::String(k.clone()), v)).collect();
+        pairs.reverse();
+        serde_json::from_str(&format!("{{{}}}", pairs.join(","))).unwrap()
+    };
+    let lmi = json!({"criterion": "observer_17", "J": [[-1.0, 2.0], [0.0, -3.0]], "Jd": [[0.2, 0.0], [0.1, 0.3]]});
+    let delay = json!({"A": [[-2.0, 0.0], [0.0, -0.9]], "Ad": [[-1.0, 0.0], [-1.0, -1.0]], "grid": 8});
+    for (uri, first, again) in
+        [("/api/design", &design, &reordered), ("/api/lmi", &lmi, &lmi), ("/api/delay", &delay, &delay)]
+    {
+        let a = post(&on.app, uri, first).await;
+        assert_eq!(a.status, 200, "{uri}: {}", String::from_utf8_lossy(&a.body));
+        let b = post(&on.app, uri, again).await;
+        let c = post(&off.app, uri, first).await;
+        let (a, b, c) = (a.json(), b.json(), c.json());
+        assert_eq!(a["cached"], false, "{uri}");
+        assert_eq!(b["cached"], true, "{uri}");
+        assert_eq!(c["cached"], false, "{uri}");
+        assert_eq!(without_times(&a), without_times(&b), "{uri}: hit differs from the first answer");
+        assert_eq!(without_times(&a), without_times(&c), "{uri}: differs from an uncached studio");
+        // A hit carries the first computation's times verbatim.
+        assert_eq!(a, {
+            let mut b = b.clone();
+            b["cached"] = json!(false);
+            b
+        });
+    }
+    let h = get(&on.app, "/api/health").await.json();
+    assert_eq!(h["cache"]["hits"], 3);
+    assert_eq!(h["cache"]["entries"], 3);
+    assert_eq!(get(&off.app, "/api/health").await.json()["cache"]["entries"], 0);
+}
+
+/// Invalid requests are not cached: the second identical invalid request is rejected again.
+#[tokio::test]
+async fn errors_are_not_cached() {
+    let s = studio();
+    let bad = json!({"criterion": "observer_17", "J": [[-1.0, 2.0]], "Jd": [[0.2]]});
+    post(&s.app, "/api/lmi", &bad).await.problem(422, None);
+    post(&s.app, "/api/lmi", &bad).await.problem(422, None);
+    assert_eq!(get(&s.app, "/api/health").await.json()["cache"]["entries"], 0);
+}

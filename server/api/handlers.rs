@@ -34,29 +34,56 @@ fn is_json(req: &Request) -> bool {
     essence == "application/json" || (essence.starts_with("application/") && essence.ends_with("+json"))
 }
 
+/// Read a JSON body once with [`crate::request::parse_json`] (the same reader as the command
+/// line): 415 without a JSON content type, 413 past the limit, 400 if it is not JSON, 422
+/// naming the deepest member if it has the wrong shape. Returns the value and the bytes.
+async fn read_json<T: DeserializeOwned>(req: Request, state: &AppState) -> Result<(T, axum::body::Bytes), ApiError> {
+    let limit = state.limits().max_body_bytes;
+    if !is_json(&req) {
+        return Err(ApiError::UnsupportedMediaType);
+    }
+    let bytes = axum::body::Bytes::from_request(req, state).await.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            ApiError::PayloadTooLarge { limit }
+        } else {
+            ApiError::MalformedJson { detail: format!("the body could not be read: {}", e.body_text()) }
+        }
+    })?;
+    match parse_json(&bytes) {
+        Ok(v) => Ok((v, bytes)),
+        Err(e @ JsonError::Syntax { .. }) => Err(ApiError::MalformedJson { detail: format!("the body is {e}") }),
+        Err(e @ JsonError::Shape { .. }) => Err(ApiError::invalid(e.field(), e.to_string())),
+    }
+}
+
 impl<T: DeserializeOwned> FromRequest<AppState> for ApiJson<T> {
     type Rejection = ApiError;
 
-    /// Read the body once with [`crate::request::parse_json`] (the same reader as the command
-    /// line): 400 if it is not JSON, 422 naming the deepest member if it has the wrong shape.
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
-        let limit = state.limits().max_body_bytes;
-        if !is_json(&req) {
-            return Err(ApiError::UnsupportedMediaType);
-        }
-        let bytes = axum::body::Bytes::from_request(req, state).await.map_err(|e| {
-            if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                ApiError::PayloadTooLarge { limit }
-            } else {
-                ApiError::MalformedJson { detail: format!("the body could not be read: {}", e.body_text()) }
-            }
-        })?;
-        match parse_json(&bytes) {
-            Ok(v) => Ok(ApiJson(v)),
-            Err(e @ JsonError::Syntax { .. }) => Err(ApiError::MalformedJson { detail: format!("the body is {e}") }),
-            Err(e @ JsonError::Shape { .. }) => Err(ApiError::invalid(e.field(), e.to_string())),
-        }
+        Ok(ApiJson(read_json(req, state).await?.0))
     }
+}
+
+/// A JSON body like [`ApiJson`] plus its response-cache key ([`super::cache::key`]: the
+/// route and the canonical request).
+pub(super) struct Keyed<T>(pub T, pub String);
+
+impl<T: DeserializeOwned> FromRequest<AppState> for Keyed<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
+        let route = req.uri().path().to_owned();
+        let (v, bytes) = read_json(req, state).await?;
+        let key = super::cache::key(&route, &bytes).unwrap_or_default();
+        Ok(Keyed(v, key))
+    }
+}
+
+/// Serialise a computed response, keep it in the cache under `key`, answer with it
+/// (`"cached": false`).
+fn cache_and_respond<T: Serialize>(state: &AppState, key: String, body: &T) -> Result<Response, ApiError> {
+    let value = serde_json::to_value(body).map_err(|e| ApiError::Internal(format!("serialising a response: {e}")))?;
+    Ok(Json(state.cache().insert(key, value)).into_response())
 }
 
 /// Run `f` on the blocking pool once a CPU slot is free (waiting at most
@@ -174,6 +201,7 @@ pub(super) async fn health(State(state): State<AppState>) -> Json<Value> {
         "cpu_slots": l.cpu_slots.max(1),
         "cpu_in_use": state.cpu_in_use(),
         "jobs": { "queued": queued, "running": running },
+        "cache": state.cache().stats(),
         "limits": limits_json(l),
     }))
 }
@@ -193,6 +221,8 @@ fn limits_json(l: &Limits) -> Value {
         "max_finished_jobs": l.max_finished_jobs,
         "max_recordings": l.recordings.max_count,
         "max_recording_bytes": l.recordings.max_bytes,
+        "cache_entries": l.cache.entries,
+        "cache_bytes": l.cache.bytes,
     })
 }
 
@@ -271,11 +301,14 @@ pub(super) async fn check(
 
 pub(super) async fn design(
     State(state): State<AppState>,
-    ApiJson(dto): ApiJson<DesignRequestDto>,
+    Keyed(dto, key): Keyed<DesignRequestDto>,
 ) -> Result<Response, ApiError> {
+    if let Some(hit) = state.cache().get(&key) {
+        return Ok(Json(hit).into_response());
+    }
     let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
     let report = on_cpu(&state, move || crate::design::design(&req)).await??;
-    Ok(Json(report).into_response())
+    cache_and_respond(&state, key, &report)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -538,21 +571,24 @@ fn check_bisection(tol_secs: f64, d_cap: f64) -> Result<(), ApiError> {
 
 pub(super) async fn lmi(
     State(state): State<AppState>,
-    ApiJson(dto): ApiJson<LmiRequestDto>,
+    Keyed(dto, key): Keyed<LmiRequestDto>,
 ) -> Result<Response, ApiError> {
+    if let Some(hit) = state.cache().get(&key) {
+        return Ok(Json(hit).into_response());
+    }
     let max_n = state.limits().max_n;
     let response = match dto {
         LmiRequestDto::DelayIndependent { A, Ad, tau_d, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
             check_tau(tau_d)?;
             let s = lmi_settings(settings)?;
-            Json(on_cpu(&state, move || lmi::lk_delay_independent(&a, &ad, tau_d, &s)).await?).into_response()
+            serde_json::to_value(on_cpu(&state, move || lmi::lk_delay_independent(&a, &ad, tau_d, &s)).await?)
         }
         LmiRequestDto::Observer17 { J, Jd, tau_d, settings } => {
             let (j, jd) = square_pair(("J", "Jd"), &J, &Jd, max_n)?;
             check_tau(tau_d)?;
             let s = lmi_settings(settings)?;
-            Json(on_cpu(&state, move || lmi::observer_lmi(&j, &jd, tau_d, &s)).await?).into_response()
+            serde_json::to_value(on_cpu(&state, move || lmi::observer_lmi(&j, &jd, tau_d, &s)).await?)
         }
         LmiRequestDto::DelayDependent { A, Ad, h, tau_d, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
@@ -564,21 +600,22 @@ pub(super) async fn lmi(
                 ));
             }
             let s = lmi_settings(settings)?;
-            Json(on_cpu(&state, move || lmi::delay_dependent(&a, &ad, h, tau_d, &s)).await?).into_response()
+            serde_json::to_value(on_cpu(&state, move || lmi::delay_dependent(&a, &ad, h, tau_d, &s)).await?)
         }
         LmiRequestDto::MaxDelayJensen { A, Ad, tau_d, tol_secs, d_cap, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
             check_tau(tau_d)?;
             check_bisection(tol_secs, d_cap)?;
             let s = lmi_settings(settings)?;
-            Json(on_cpu(&state, move || lmi::max_delay_jensen(&a, &ad, tau_d, &s, tol_secs, d_cap)).await?)
-                .into_response()
+            serde_json::to_value(
+                on_cpu(&state, move || lmi::max_delay_jensen(&a, &ad, tau_d, &s, tol_secs, d_cap)).await?,
+            )
         }
         LmiRequestDto::SlidingLk { A, Ad, D, E, Dd, Ed, tau_d, settings } => {
             let data = sliding_data(&A, &Ad, &D, &E, &Dd, &Ed, max_n)?;
             check_tau(tau_d)?;
             let s = lmi_settings(settings)?;
-            Json(on_cpu(&state, move || lmi::sliding_lk_delay_independent(&data, tau_d, &s)).await?).into_response()
+            serde_json::to_value(on_cpu(&state, move || lmi::sliding_lk_delay_independent(&data, tau_d, &s)).await?)
         }
         LmiRequestDto::Sliding37 { A, Ad, D, E, Dd, Ed, mu1, mu2, settings } => {
             let data = sliding_data(&A, &Ad, &D, &E, &Dd, &Ed, max_n)?;
@@ -588,16 +625,17 @@ pub(super) async fn lmi(
                 }
             }
             let s = lmi_settings(settings)?;
-            Json(on_cpu(&state, move || lmi::sliding_paper(&data, mu1, mu2, &s)).await?).into_response()
+            serde_json::to_value(on_cpu(&state, move || lmi::sliding_paper(&data, mu1, mu2, &s)).await?)
         }
         LmiRequestDto::MaxDelayWirtinger { A, Ad, tol_secs, d_cap, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
             check_bisection(tol_secs, d_cap)?;
             let s = lmi_settings(settings)?;
-            Json(on_cpu(&state, move || lmi::max_delay_wirtinger(&a, &ad, &s, tol_secs, d_cap)).await?).into_response()
+            serde_json::to_value(on_cpu(&state, move || lmi::max_delay_wirtinger(&a, &ad, &s, tol_secs, d_cap)).await?)
         }
     };
-    Ok(response)
+    let value = response.map_err(|e| ApiError::Internal(format!("serialising a response: {e}")))?;
+    cache_and_respond(&state, key, &value)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -605,8 +643,11 @@ pub(super) async fn lmi(
 
 pub(super) async fn delay(
     State(state): State<AppState>,
-    ApiJson(dto): ApiJson<crate::delay::DelayRequestDto>,
+    Keyed(dto, key): Keyed<crate::delay::DelayRequestDto>,
 ) -> Result<Response, ApiError> {
+    if let Some(hit) = state.cache().get(&key) {
+        return Ok(Json(hit).into_response());
+    }
     let req = crate::delay::DelayRequest::try_from(dto)?;
     check_dims("A", &req.a, state.limits().max_n)?;
     if req.spec.lmi.time_limit_s > MAX_SOLVE_SECS || req.spec.lmi.max_iter > MAX_SOLVER_ITERS {
@@ -616,7 +657,7 @@ pub(super) async fn delay(
         ));
     }
     let chart = on_cpu(&state, move || crate::delay::delay_chart(&req.a, &req.ad, None, &req.spec)).await?;
-    Ok(Json(chart).into_response())
+    cache_and_respond(&state, key, &chart)
 }
 
 // ---------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@
 //! semaphore of [`Limits::cpu_slots`] permits, so `/api/health` and static files stay fast
 //! while batches run. Errors are RFC 9457 problem documents ([`error::ApiError`]).
 
+pub mod cache;
 pub mod error;
 mod handlers;
 pub mod jobs;
@@ -41,6 +42,7 @@ use tower_http::services::ServeDir;
 use tower_http::timeout::RequestBodyTimeoutLayer;
 use tower_http::trace::TraceLayer;
 
+use cache::{CacheLimits, ResponseCache};
 pub use error::{ApiError, Problem};
 use jobs::JobRegistry;
 use recordings::{RecordingStore, RetentionLimits};
@@ -99,6 +101,9 @@ pub struct Limits {
     pub max_finished_jobs: usize,
     /// Recording retention (count and bytes, oldest deleted first). Default 200 files, 2 GiB.
     pub recordings: RetentionLimits,
+    /// The response cache of `/api/design`, `/api/lmi` and `/api/delay` ([`cache`]).
+    /// Default 256 entries, 64 MiB; `entries: 0` turns it off.
+    pub cache: CacheLimits,
 }
 
 impl Default for Limits {
@@ -118,6 +123,7 @@ impl Default for Limits {
             max_active_jobs: 16,
             max_finished_jobs: 100,
             recordings: RetentionLimits::default(),
+            cache: CacheLimits::default(),
         }
     }
 }
@@ -173,6 +179,7 @@ struct Inner {
     recordings: RecordingStore,
     jobs: JobRegistry,
     cpu: Arc<Semaphore>,
+    cache: ResponseCache,
     examples: Vec<ExampleEntry>,
     web_dir: PathBuf,
     started: Instant,
@@ -197,6 +204,7 @@ impl AppState {
         Ok(AppState(Arc::new(Inner {
             jobs: JobRegistry::new(limits.max_active_jobs, limits.max_finished_jobs),
             cpu: Arc::new(Semaphore::new(slots)),
+            cache: ResponseCache::new(limits.cache),
             limits,
             recordings,
             examples,
@@ -223,6 +231,11 @@ impl AppState {
     /// The job registry.
     pub fn jobs(&self) -> &JobRegistry {
         &self.0.jobs
+    }
+
+    /// The response cache.
+    pub fn cache(&self) -> &ResponseCache {
+        &self.0.cache
     }
 
     /// The built-in examples.

@@ -193,7 +193,7 @@ fn schemas() -> Value {
     m.insert("LmiResult".into(), json!({ "type": "object", "description": "One LMI criterion: solver outcome, margin t*, independent certificate check",
             "required": ["criterion", "status", "feasible", "decided", "certificate_agrees"],
             "properties": {
-                "criterion": { "type": "string" }, "status": { "type": "string", "description": "solved, almost_solved, …, invalid_input" },
+                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "status": { "type": "string", "description": "solved, almost_solved, …, invalid_input" },
                 "feasible": { "type": ["boolean", "null"], "description": "true: certified; false: decided infeasible; null: undecided (a solve stopped by a limit, reduced accuracy, or a disagreeing check)" },
                 "decided": { "type": "boolean" },
                 "margin": { "type": ["number", "null"], "description": "t* of the equilibrated program: relative, the same in every unit system" },
@@ -204,7 +204,7 @@ fn schemas() -> Value {
                 "notes": { "type": "array", "items": { "type": "string" } }, "params": { "type": "object", "additionalProperties": { "type": "number" } } } }));
     m.insert("DelayBoundResult".into(), json!({ "type": "object", "description": "Largest delay a criterion certifies, by bisection",
             "required": ["criterion", "h_max", "certified", "result"], "properties": {
-            "criterion": { "type": "string" }, "h_max": num, "certified": { "type": "boolean" }, "hit_cap": { "type": "boolean" },
+            "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "h_max": num, "certified": { "type": "boolean" }, "hit_cap": { "type": "boolean" },
             "first_uncertified": opt_num,
             "certified_intervals": { "type": "array", "description": "every certified interval in [0, d_cap]; h_max means [0, h_max] only", "items": { "type": "array", "items": num, "minItems": 2, "maxItems": 2 } },
             "tol_secs": num, "d_cap": num, "tau_d": opt_num, "rate_unknown": { "type": "boolean" }, "solves": { "type": "integer" },
@@ -224,7 +224,7 @@ fn schemas() -> Value {
             "solves": { "type": "integer" }, "undecided_solves": { "type": "integer" }, "solve_ms": num, "search_ms": num,
             "result": { "$ref": "#/components/schemas/LmiResult" }, "notes": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("DelayChart".into(), json!({ "type": "object", "required": ["tau_d", "exact", "certified"], "properties": {
-            "tau_d": { "oneOf": [ num, { "const": "unknown" } ] }, "d_cap": num, "tol_secs": num,
+            "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "tau_d": { "oneOf": [ num, { "const": "unknown" } ] }, "d_cap": num, "tol_secs": num,
             "exact": { "type": "object", "required": ["applies"], "properties": {
                 "applies": { "type": "boolean" }, "reason": { "type": "string" },
                 "stable_intervals": { "type": "array", "items": { "type": "array", "items": { "type": ["number", "null"] }, "minItems": 2, "maxItems": 2 } },
@@ -236,7 +236,9 @@ fn schemas() -> Value {
             "notes": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("LmiSettings".into(), json!({ "type": "object", "description": "Optional solver settings (all have defaults)", "properties": {
             "margin_tol": num, "scalar_bound": num, "free_bound": num, "max_iter": { "type": "integer", "maximum": 1000 },
-            "time_limit_s": { "type": "number", "maximum": 60 }, "solver_tol": num } }));
+            "time_limit_s": { "type": "number", "maximum": 60 }, "solver_tol": num,
+            "kkt_solver": { "enum": ["faer", "qdldl"], "default": "faer", "description": "clarabel's sparse LDLᵀ of the KKT systems (direct_solve_method)" },
+            "kkt_threads": { "type": "integer", "minimum": 0, "default": 1, "description": "threads inside one factorisation (0 = all cores); searches already run independent solves in parallel" } } }));
     m.insert("LmiRequest".into(), json!({ "oneOf": [
             { "type": "object", "required": ["criterion", "A", "Ad"], "description": "Delay-independent LK stability of x' = A x + Ad x(t − d(t))",
               "properties": { "criterion": { "const": "delay_independent" }, "A": matrix_ref, "Ad": matrix_ref,
@@ -267,7 +269,7 @@ fn schemas() -> Value {
             "discriminator": { "propertyName": "criterion" } }));
     m.insert("DesignReport".into(), json!({ "type": "object", "additionalProperties": true, "description": "The full design (see the README for every member)",
             "properties": {
-                "name": { "type": "string" }, "dims": { "$ref": "#/components/schemas/Dims" },
+                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "name": { "type": "string" }, "dims": { "$ref": "#/components/schemas/Dims" },
                 "assumptions": { "type": "array", "items": { "$ref": "#/components/schemas/AssumptionCheck" } },
                 "case": { "type": "object" }, "surface": { "type": "object" }, "observer": { "type": "object" },
                 "gains": { "type": "object", "description": "k1…k4 with bounds_derived, bounds_paper and their difference" },
@@ -321,6 +323,7 @@ fn schemas() -> Value {
     m.insert("Health".into(), json!({ "type": "object", "properties": { "status": { "const": "ok" }, "version": { "type": "string" },
             "uptime_secs": num, "cpu_slots": { "type": "integer" }, "cpu_in_use": { "type": "integer" },
             "jobs": { "type": "object", "properties": { "queued": { "type": "integer" }, "running": { "type": "integer" } } },
+            "cache": { "type": "object", "properties": { "entries": { "type": "integer" }, "bytes": { "type": "integer" }, "hits": { "type": "integer" }, "misses": { "type": "integer" } } },
             "limits": { "type": "object", "additionalProperties": { "type": "number" } } } }));
     Value::Object(m)
 }

@@ -351,4 +351,27 @@ mod tests {
         });
         assert!(r.intervals.is_empty() && r.solves == 0 && r.notes[0].contains("tol_secs"), "{r:?}");
     }
+
+    /// The grid scan runs on rayon's pool: on 1 thread and on 4 the search gives the same
+    /// intervals, ends, solve counts and final certificate, bit for bit.
+    #[test]
+    fn serial_and_parallel_searches_are_identical() {
+        let s = LmiSettings::default();
+        let a = dmatrix![0.0, 1.0; -2.0, 0.1];
+        let ad = dmatrix![0.0, 0.0; 1.0, 0.0];
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            pool.install(|| {
+                certified_intervals("wirtinger", Claim::Exactly, 3.0, 1e-3, 24, &|h| wirtinger_constant(&a, &ad, h, &s))
+            })
+        };
+        let (one, four) = (run(1), run(4));
+        assert_eq!(one.intervals, four.intervals);
+        assert_eq!(one.h_max.to_bits(), four.h_max.to_bits());
+        assert_eq!(one.first_uncertified.map(f64::to_bits), four.first_uncertified.map(f64::to_bits));
+        assert_eq!((one.solves, one.undecided_solves), (four.solves, four.undecided_solves));
+        assert_eq!(one.result.margin.to_bits(), four.result.margin.to_bits());
+        assert_eq!(one.result.variables, four.result.variables);
+        assert!(!one.intervals.is_empty());
+    }
 }

@@ -55,5 +55,5 @@ pub use robust_delay::{
     robust_wirtinger_rcc_time_varying_delay,
 };
 pub use sliding::{PAPER_37, SlidingData, sliding_lk_delay_independent, sliding_paper};
-pub use solve::{LmiSettings, LmiSettingsBuilder, LmiStatus, SettingsError, Solution, solve};
+pub use solve::{KktSolver, LmiSettings, LmiSettingsBuilder, LmiStatus, SettingsError, Solution, solve};
 pub use svec::{smat, svec};

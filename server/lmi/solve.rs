@@ -138,6 +138,28 @@ impl PartialEq<&str> for LmiStatus {
     }
 }
 
+/// The sparse LDLᵀ factorisation clarabel uses for its KKT systems (its
+/// `direct_solve_method`). Serialised as `"faer"` / `"qdldl"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum KktSolver {
+    /// faer's supernodal LDLᵀ (clarabel's `faer-sparse` feature; pure Rust).
+    #[default]
+    Faer,
+    /// QDLDL, clarabel's default: a simplicial LDLᵀ.
+    Qdldl,
+}
+
+impl KktSolver {
+    /// clarabel's name of the method.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            KktSolver::Faer => "faer",
+            KktSolver::Qdldl => "qdldl",
+        }
+    }
+}
+
 /// Settings of the LMI layer. Construct with [`LmiSettings::default`] or
 /// [`LmiSettings::builder`]; every field has a documented default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -173,6 +195,15 @@ pub struct LmiSettings {
     pub phi2d_max: f64,
     /// Points of the log grid for φ2d. Default `25`.
     pub phi2d_grid_points: usize,
+    /// clarabel's sparse LDLᵀ factorisation of the KKT system. Default
+    /// [`KktSolver::Faer`] (supernodal, pure Rust; 2–7× faster than qdldl on the observer LMI
+    /// with r ≥ 16, `cargo bench --bench lmi`); [`KktSolver::Qdldl`] is clarabel's own default.
+    pub kkt_solver: KktSolver,
+    /// Threads faer may use inside one factorisation (clarabel's `max_threads`; 0 = as many
+    /// as rayon has). Default `1`: the studio's searches already solve independent LMIs on
+    /// every core, and below r ≈ 16 a parallel factorisation of these KKT systems spends more
+    /// on synchronisation than it saves (`cargo bench --bench lmi`).
+    pub kkt_threads: u32,
     /// Golden-section iterations refining log φ2d around the best grid point. Default `12`.
     pub phi2d_refine_iters: usize,
 }
@@ -191,6 +222,8 @@ impl Default for LmiSettings {
             phi2d_max: 1e3,
             phi2d_grid_points: 25,
             phi2d_refine_iters: 12,
+            kkt_solver: KktSolver::Faer,
+            kkt_threads: 1,
         }
     }
 }
@@ -227,6 +260,9 @@ impl LmiSettings {
         }
         if !(1..=1000).contains(&self.phi2d_grid_points) {
             return Err(err("phi2d_grid_points", format!("must be in 1..=1000, got {}", self.phi2d_grid_points)));
+        }
+        if self.kkt_threads > 256 {
+            return Err(err("kkt_threads", format!("must be ≤ 256, got {}", self.kkt_threads)));
         }
         if self.phi2d_refine_iters > 200 {
             return Err(err("phi2d_refine_iters", format!("must be ≤ 200, got {}", self.phi2d_refine_iters)));
@@ -273,6 +309,8 @@ impl LmiSettingsBuilder {
     setter!(phi2d_max, f64);
     setter!(phi2d_grid_points, usize);
     setter!(phi2d_refine_iters, usize);
+    setter!(kkt_solver, KktSolver);
+    setter!(kkt_threads, u32);
 
     /// The settings (validated when used: invalid settings give `invalid_input`).
     pub fn build(self) -> LmiSettings {
@@ -525,6 +563,8 @@ fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> Solution {
         .tol_gap_abs(settings.solver_tol)
         .tol_gap_rel(settings.solver_tol)
         .tol_feas(settings.solver_tol)
+        .direct_solve_method(settings.kkt_solver.as_str().to_owned())
+        .max_threads(settings.kkt_threads)
         .build();
     let csettings = match built {
         Ok(s) => s,
@@ -672,5 +712,34 @@ mod tests {
         assert_eq!(serde_json::to_string(&LmiStatus::AlmostSolved).ok().as_deref(), Some("\"almost_solved\""));
         assert!(LmiStatus::Solved == "solved");
         assert_ne!(LmiStatus::AlmostSolved, LmiStatus::Solved);
+    }
+
+    /// faer's supernodal and QDLDL's simplicial LDLᵀ solve the same KKT systems: on a seeded
+    /// set of random observer LMIs (17) (r = 2…5, stable and unstable J, weak and strong Jd)
+    /// the verdicts agree and the margins agree to 1e-6 relative (both are solved to
+    /// clarabel's 1e-8 gap; the margin is an optimum, insensitive to first order).
+    #[test]
+    fn faer_and_qdldl_agree_on_seeded_random_lmis() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (faer, qdldl) = (
+            LmiSettings::builder().kkt_solver(KktSolver::Faer).build(),
+            LmiSettings::builder().kkt_solver(KktSolver::Qdldl).build(),
+        );
+        let mut feasible = 0;
+        for case in 0..24 {
+            let r = 2 + case % 4;
+            let shift = if case % 3 == 0 { 0.3 } else { -1.5 };
+            let j = DMatrix::from_fn(r, r, |i, k| rng.random_range(-1.0..1.0) + if i == k { shift } else { 0.0 });
+            let jd = DMatrix::from_fn(r, r, |_, _| rng.random_range(-0.4..0.4));
+            let a = crate::lmi::observer_lmi(&j, &jd, 0.0, &faer);
+            let b = crate::lmi::observer_lmi(&j, &jd, 0.0, &qdldl);
+            assert_eq!(a.feasible, b.feasible, "case {case}: {} vs {}", a.margin, b.margin);
+            let rel = (a.margin - b.margin).abs() / a.margin.abs().max(b.margin.abs()).max(1e-3);
+            assert!(rel <= 1e-6, "case {case}: margins {} (faer) vs {} (qdldl)", a.margin, b.margin);
+            feasible += usize::from(a.is_feasible());
+        }
+        // Both kinds of verdict occur in the set.
+        assert!((4..=20).contains(&feasible), "{feasible} of 24 feasible");
     }
 }
