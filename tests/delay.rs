@@ -99,6 +99,54 @@ fn stable_at(m: &ftsmc_studio::delay::ExactMap, h: f64) -> bool {
     m.stable_intervals.iter().any(|(lo, hi)| h >= *lo && h <= hi.unwrap_or(f64::INFINITY))
 }
 
+/// The four nominal criteria of a constant-delay chart searched without skipping anything
+/// (the chart itself skips the delays its exact map calls unstable).
+fn unpruned(a: &DMatrix<f64>, ad: &DMatrix<f64>, spec: &ChartSpec) -> Vec<ftsmc_studio::lmi::CertifiedIntervals> {
+    use ftsmc_studio::lmi::{self, Claim, certified_intervals};
+    let (d, tol, grid, s, rate) = (spec.d_cap, spec.tol_secs, spec.grid, &spec.lmi, spec.rate);
+    vec![
+        certified_intervals("jensen_constant_delay", Claim::UpTo, d, tol, grid, &|h| lmi::jensen_constant(a, ad, h, s)),
+        certified_intervals("wirtinger_constant_delay", Claim::Exactly, d, tol, grid, &|h| {
+            lmi::wirtinger_constant(a, ad, h, s)
+        }),
+        certified_intervals("jensen_rcc_time_varying_delay", Claim::UpTo, d, tol, grid, &|h| {
+            lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)
+        }),
+        certified_intervals("wirtinger_rcc_time_varying_delay", Claim::UpTo, d, tol, grid, &|h| {
+            lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)
+        }),
+    ]
+}
+
+/// Skipping the exactly unstable delays changes the work, not the answer: on the plant of Gu
+/// et al. (unstable at 0, stable on (0.10017, 1.71785) inside [0, 3]) and on the classic
+/// plant the chart's intervals equal those of the full searches, with fewer solves where
+/// the exact map rules delays out.
+#[test]
+fn skipping_exactly_unstable_delays_keeps_every_interval() {
+    let gu = (dmatrix![0.0, 1.0; -2.0, 0.1], dmatrix![0.0, 0.0; 1.0, 0.0], 3.0);
+    let classic = (dmatrix![-2.0, 0.0; 0.0, -0.9], dmatrix![-1.0, 0.0; -1.0, -1.0], 8.0);
+    for (name, (a, ad, d_cap)) in [("gu", gu), ("classic", classic)] {
+        let sp = spec(DelayRate::Bounded(0.0), d_cap, 24);
+        let chart = delay_chart(&a, &ad, None, &sp);
+        let full = unpruned(&a, &ad, &sp);
+        let (mut pruned_solves, mut full_solves) = (0, 0);
+        for f in &full {
+            let c = entry(&chart, &f.criterion);
+            assert_eq!(c.intervals, f.intervals, "{name}/{}: {:?}", f.criterion, c.notes);
+            assert_eq!(c.h_max.to_bits(), f.h_max.to_bits(), "{name}/{}", f.criterion);
+            assert_eq!(f.skipped, 0);
+            pruned_solves += c.solves;
+            full_solves += f.solves;
+        }
+        if name == "gu" {
+            // Every scan point beyond 1.71785 (and below 0.10017 for Wirtinger) is skipped.
+            assert!(chart.certified.iter().all(|c| c.skipped > 0), "gu: nothing skipped");
+            assert!(pruned_solves < full_solves, "gu: {pruned_solves} solves vs {full_solves}");
+        }
+    }
+}
+
 fn random_plant() -> impl Strategy<Value = (DMatrix<f64>, DMatrix<f64>)> {
     (2usize..=3).prop_flat_map(|n| {
         (prop::collection::vec(-2.0f64..1.0, n * n), prop::collection::vec(-1.5f64..1.5, n * n)).prop_map(
@@ -117,13 +165,15 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 10, .. ProptestConfig::default() })]
 
     /// No criterion ever certifies a delay that the exact map calls unstable, checked on a
-    /// fine grid inside every certified interval.
+    /// fine grid inside every certified interval of the full searches (which, unlike the
+    /// chart, solve the exactly unstable delays too).
     #[test]
     fn no_criterion_certifies_an_unstable_delay((a, ad) in random_plant()) {
-        let chart = delay_chart(&a, &ad, None, &spec(DelayRate::Bounded(0.0), 5.0, 12));
+        let sp = spec(DelayRate::Bounded(0.0), 5.0, 12);
+        let chart = delay_chart(&a, &ad, None, &sp);
         let ExactEntry::Map(m) = &chart.exact else { return Ok(()); };
         if !m.applies { return Ok(()); }
-        for c in &chart.certified {
+        for c in &unpruned(&a, &ad, &sp) {
             for iv in &c.intervals {
                 for k in 0..=200 {
                     let h = iv[0] + (iv[1] - iv[0]) * k as f64 / 200.0;

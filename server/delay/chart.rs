@@ -20,7 +20,10 @@ use serde::{Deserialize, Serialize};
 
 use super::exact::{ExactMap, exact_map};
 use super::request::TauD;
-use crate::lmi::{self, CertifiedIntervals, Claim, DelayRate, LmiSettings, SlidingData, certified_intervals};
+use crate::lmi::{
+    self, CertifiedIntervals, Claim, DelayRate, LmiSettings, SlidingData, certified_intervals,
+    certified_intervals_pruned,
+};
 
 /// Settings of a delay chart.
 #[derive(Debug, Clone, PartialEq)]
@@ -119,14 +122,75 @@ fn compare(map: &ExactMap, c: &CertifiedIntervals) -> Coverage {
     }
 }
 
-/// The robust (S-procedure) criteria for the uncertain sliding motion `data`.
-fn robust_entries(data: &SlidingData, spec: &ChartSpec) -> [CertifiedIntervals; 2] {
-    let (rate, d_cap, tol, grid, s) = (spec.rate, spec.d_cap, spec.tol_secs, spec.grid, &spec.lmi);
+/// Delays no sound criterion can certify, read off the exact map (constant delay): the
+/// searches skip them ([`certified_intervals_pruned`]). A boundary of the stable set counts
+/// with a slack of `tol_secs + 10⁻⁶·h`, so a delay the crossing computation places just
+/// outside the stable set by rounding is still solved. Without a decided map nothing is
+/// skipped.
+struct Uncertifiable {
+    /// The exactly stable intervals (hi = d_cap where the map says "up to the cap").
+    stable: Vec<(f64, f64)>,
+    tol_secs: f64,
+}
+
+impl Uncertifiable {
+    fn from_exact(exact: &ExactEntry, tol_secs: f64) -> Option<Self> {
+        match exact {
+            ExactEntry::Map(m) if m.applies => Some(Self {
+                stable: m.stable_intervals.iter().map(|&(lo, hi)| (lo, hi.unwrap_or(f64::INFINITY))).collect(),
+                tol_secs,
+            }),
+            _ => None,
+        }
+    }
+
+    fn slack(&self, h: f64) -> f64 {
+        self.tol_secs + 1e-6 * h
+    }
+
+    /// [`Claim::Exactly`]: h lies outside every stable interval.
+    fn exactly(&self, h: f64) -> bool {
+        let s = self.slack(h);
+        !self.stable.iter().any(|&(lo, hi)| h > lo - s && h < hi + s)
+    }
+
+    /// [`Claim::UpTo`]: [0, h] reaches past the first unstable delay.
+    fn up_to(&self, h: f64) -> bool {
+        let first_unstable = match self.stable.first() {
+            Some(&(lo, hi)) if lo <= self.slack(0.0) => hi,
+            _ => 0.0,
+        };
+        h >= first_unstable + self.slack(h)
+    }
+}
+
+/// The search of one criterion, skipping what `skip` rules out.
+fn search(
+    name: &str,
+    claim: Claim,
+    spec: &ChartSpec,
+    skip: Option<&Uncertifiable>,
+    f: &(dyn Fn(f64) -> lmi::LmiResult + Sync),
+) -> CertifiedIntervals {
+    let (d_cap, tol, grid) = (spec.d_cap, spec.tol_secs, spec.grid);
+    match skip {
+        None => certified_intervals(name, claim, d_cap, tol, grid, f),
+        Some(u) => match claim {
+            Claim::UpTo => certified_intervals_pruned(name, claim, d_cap, tol, grid, f, &|h| u.up_to(h)),
+            Claim::Exactly => certified_intervals_pruned(name, claim, d_cap, tol, grid, f, &|h| u.exactly(h)),
+        },
+    }
+}
+
+/// The robust (S-procedure) criteria for the uncertain sliding motion `data` (its nominal
+/// part is the chart's A, Ad, so the exact map's unstable delays are uncertifiable too).
+fn robust_entries(data: &SlidingData, spec: &ChartSpec, skip: Option<&Uncertifiable>) -> [CertifiedIntervals; 2] {
+    let (rate, s) = (spec.rate, &spec.lmi);
     [
-        certified_intervals("robust_jensen_rcc_time_varying_delay", Claim::UpTo, d_cap, tol, grid, &|h| {
+        search("robust_jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
             lmi::robust_jensen_rcc_time_varying_delay(data, h, rate, s)
         }),
-        certified_intervals("robust_wirtinger_rcc_time_varying_delay", Claim::UpTo, d_cap, tol, grid, &|h| {
+        search("robust_wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
             lmi::robust_wirtinger_rcc_time_varying_delay(data, h, rate, s)
         }),
     ]
@@ -165,7 +229,8 @@ fn compare_all(exact: &ExactEntry, certified: &[CertifiedIntervals], d_cap: f64)
 /// criteria again.
 pub fn with_robust(mut chart: DelayChart, data: &SlidingData, spec: &ChartSpec) -> DelayChart {
     let started = std::time::Instant::now();
-    chart.certified.extend(robust_entries(data, spec));
+    let skip = Uncertifiable::from_exact(&chart.exact, spec.tol_secs);
+    chart.certified.extend(robust_entries(data, spec, skip.as_ref()));
     let (comparison, notes) = compare_all(&chart.exact, &chart.certified, chart.d_cap);
     chart.comparison = comparison;
     chart.notes = notes;
@@ -177,7 +242,7 @@ pub fn with_robust(mut chart: DelayChart, data: &SlidingData, spec: &ChartSpec) 
 /// uncertainty, same A, Ad) the robust criteria are added.
 pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingData>, spec: &ChartSpec) -> DelayChart {
     let started = std::time::Instant::now();
-    let (rate, d_cap, tol, grid, s) = (spec.rate, spec.d_cap, spec.tol_secs, spec.grid, &spec.lmi);
+    let (rate, d_cap, tol, s) = (spec.rate, spec.d_cap, spec.tol_secs, &spec.lmi);
     let constant = rate == DelayRate::Bounded(0.0);
     let exact = if constant {
         match exact_map(a, ad, d_cap) {
@@ -190,23 +255,24 @@ pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingD
             reason: "the exact map is computed for a constant delay (tau_d = 0) only".into(),
         }
     };
+    let skip = Uncertifiable::from_exact(&exact, tol);
+    let skip = skip.as_ref();
     let mut certified = Vec::new();
     if constant {
-        certified.push(certified_intervals("jensen_constant_delay", Claim::UpTo, d_cap, tol, grid, &|h| {
-            lmi::jensen_constant(a, ad, h, s)
-        }));
-        certified.push(certified_intervals("wirtinger_constant_delay", Claim::Exactly, d_cap, tol, grid, &|h| {
+        certified
+            .push(search("jensen_constant_delay", Claim::UpTo, spec, skip, &|h| lmi::jensen_constant(a, ad, h, s)));
+        certified.push(search("wirtinger_constant_delay", Claim::Exactly, spec, skip, &|h| {
             lmi::wirtinger_constant(a, ad, h, s)
         }));
     }
-    certified.push(certified_intervals("jensen_rcc_time_varying_delay", Claim::UpTo, d_cap, tol, grid, &|h| {
+    certified.push(search("jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
         lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)
     }));
-    certified.push(certified_intervals("wirtinger_rcc_time_varying_delay", Claim::UpTo, d_cap, tol, grid, &|h| {
+    certified.push(search("wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
         lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)
     }));
     if let Some(data) = robust {
-        certified.extend(robust_entries(data, spec));
+        certified.extend(robust_entries(data, spec, skip));
     }
     let (comparison, notes) = compare_all(&exact, &certified, d_cap);
     DelayChart {

@@ -153,6 +153,12 @@ impl LmiResult {
 }
 
 impl LmiResult {
+    /// A result for an LMI that was not solved because it could not certify anything (e.g. a
+    /// delay the exact stability map calls unstable): status `unsolved`, undecided.
+    pub fn not_solved(criterion: &str, note: impl Into<String>) -> Self {
+        Self { status: LmiStatus::Unsolved, ..Self::invalid(criterion, note) }
+    }
+
     /// Certified feasible (`feasible == Some(true)`).
     pub fn is_feasible(&self) -> bool {
         self.feasible == Some(true)

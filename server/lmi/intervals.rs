@@ -29,6 +29,13 @@
 //! with [0, h] certified: 0 when small delays are not certified (it never reads an interval
 //! away from 0 as [0, h]). An undecided solve (stopped by a limit) counts as not certified
 //! and is counted in `undecided_solves`.
+//!
+//! **Known-uncertifiable delays are not solved.** [`certified_intervals_pruned`] takes a
+//! predicate for delays that no sound criterion can certify — the delay chart passes the
+//! exact stability map's unstable set (for [`Claim::UpTo`]: every h above the first unstable
+//! delay). Such scan and bisection points count as not certified without a solve and are
+//! counted in `skipped`; the certified intervals are the same as without the predicate
+//! whenever the criterion is sound (a criterion never certifies an unstable delay).
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -73,6 +80,10 @@ pub struct CertifiedIntervals {
     pub solves: u32,
     /// Of them, undecided (counted as not certified).
     pub undecided_solves: u32,
+    /// Delays of the scan and refinement not solved because they were known not to be
+    /// certifiable (see the module doc).
+    #[serde(default)]
+    pub skipped: u32,
     /// Total solver time (ms).
     pub solve_ms: f64,
     /// Wall-clock time of the whole search (ms).
@@ -87,7 +98,14 @@ pub struct CertifiedIntervals {
 /// Default grid of the scan.
 pub const DEFAULT_GRID: usize = 40;
 
+/// The criterion's solve and the predicate of delays it cannot certify.
+struct Criterion<'a> {
+    solve: &'a (dyn Fn(f64) -> LmiResult + Sync),
+    known_uncertifiable: &'a (dyn Fn(f64) -> bool + Sync),
+}
+
 struct Tally {
+    skipped: u32,
     solves: u32,
     undecided: u32,
     solve_ms: f64,
@@ -111,7 +129,7 @@ impl Tally {
 /// `min(tol, 2.5e-4·good)` apart (or as close as `floor` allows); returns the certified end
 /// and its result.
 fn refine(
-    f: &(dyn Fn(f64) -> LmiResult + Sync),
+    f: &Criterion<'_>,
     tally: &mut Tally,
     mut good: (f64, LmiResult),
     mut bad: f64,
@@ -123,7 +141,12 @@ fn refine(
             break;
         }
         let mid = 0.5 * (good.0 + bad);
-        let r = f(mid);
+        if (f.known_uncertifiable)(mid) {
+            tally.skipped += 1;
+            bad = mid;
+            continue;
+        }
+        let r = (f.solve)(mid);
         tally.add(mid, &r);
         if r.is_feasible() {
             good = (mid, r);
@@ -138,7 +161,7 @@ fn refine(
 /// uncertified delay `next` above it, or the cap itself when there is none (`hit_cap`).
 /// Records the bracket's uncertified end in `out.first_uncertified`.
 fn upper_end(
-    f: &(dyn Fn(f64) -> LmiResult + Sync),
+    f: &Criterion<'_>,
     tally: &mut Tally,
     out: &mut CertifiedIntervals,
     good: (f64, LmiResult),
@@ -169,6 +192,22 @@ pub fn certified_intervals(
     grid: usize,
     f: &(dyn Fn(f64) -> LmiResult + Sync),
 ) -> CertifiedIntervals {
+    certified_intervals_pruned(criterion, claim, d_cap, tol_secs, grid, f, &|_| false)
+}
+
+/// [`certified_intervals`] without solving the delays `known_uncertifiable` rules out (see
+/// the module doc): they count as not certified and in `skipped`.
+pub fn certified_intervals_pruned(
+    criterion: &str,
+    claim: Claim,
+    d_cap: f64,
+    tol_secs: f64,
+    grid: usize,
+    f: &(dyn Fn(f64) -> LmiResult + Sync),
+    known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
+) -> CertifiedIntervals {
+    let crit = Criterion { solve: f, known_uncertifiable };
+    let f = &crit;
     let started = std::time::Instant::now();
     let grid = grid.clamp(2, 10_000);
     let mut out = CertifiedIntervals {
@@ -184,6 +223,7 @@ pub fn certified_intervals(
         spacing_secs: d_cap / grid as f64,
         solves: 0,
         undecided_solves: 0,
+        skipped: 0,
         solve_ms: 0.0,
         search_ms: 0.0,
         result: LmiResult::invalid(criterion, "not solved"),
@@ -197,10 +237,12 @@ pub fn certified_intervals(
         out.notes.push(out.result.notes[0].clone());
         return out;
     }
-    let mut tally = Tally { solves: 0, undecided: 0, solve_ms: 0.0, undecided_at: Vec::new() };
+    let mut tally = Tally { skipped: 0, solves: 0, undecided: 0, solve_ms: 0.0, undecided_at: Vec::new() };
     // One feasible h certifies [0, h]: when the cap itself is certified, nothing else is needed.
-    if claim == Claim::UpTo {
-        let at_cap = f(d_cap);
+    if claim == Claim::UpTo && (f.known_uncertifiable)(d_cap) {
+        tally.skipped += 1;
+    } else if claim == Claim::UpTo {
+        let at_cap = (f.solve)(d_cap);
         tally.add(d_cap, &at_cap);
         if at_cap.is_feasible() {
             out.intervals.push([0.0, d_cap]);
@@ -219,20 +261,33 @@ pub fn certified_intervals(
     hs.extend((1..=top).map(|k| if k == grid { d_cap } else { k as f64 * step }));
     // The uncertified delay above scan point k, if any (None: k is the cap).
     let next = |k: usize| hs.get(k + 1).copied().or((claim == Claim::UpTo).then_some(d_cap));
-    let scan: Vec<LmiResult> = hs.par_iter().map(|&h| f(h)).collect();
-    for (h, r) in hs.iter().zip(&scan) {
-        tally.add(*h, r);
+    let solved: Vec<Option<LmiResult>> =
+        hs.par_iter().map(|&h| (!(f.known_uncertifiable)(h)).then(|| (f.solve)(h))).collect();
+    for (h, r) in hs.iter().zip(&solved) {
+        match r {
+            Some(r) => tally.add(*h, r),
+            None => tally.skipped += 1,
+        }
     }
-    if scan.iter().all(|r| r.status == super::LmiStatus::InvalidInput) {
-        out.result = scan[0].clone();
-        out.notes.extend(scan[0].notes.iter().cloned());
+    let Some(first_solved) = solved.iter().flatten().next().cloned() else {
+        out.result = LmiResult::not_solved(criterion, "no delay of the scan can be certified: none was solved");
+        out.notes.push(format!(
+            "nothing solved: every delay of the scan is known not to be certifiable (exactly unstable), {} skipped",
+            tally.skipped
+        ));
+        return finish(out, tally, started);
+    };
+    if solved.iter().flatten().all(|r| r.status == super::LmiStatus::InvalidInput) {
+        out.notes.extend(first_solved.notes.iter().cloned());
+        out.result = first_solved;
         return finish(out, tally, started);
     }
-    let ok: Vec<bool> = scan.iter().map(LmiResult::is_feasible).collect();
+    let ok: Vec<bool> = solved.iter().map(|r| r.as_ref().is_some_and(LmiResult::is_feasible)).collect();
+    let scan: Vec<LmiResult> = solved.into_iter().map(|r| r.unwrap_or_else(|| first_solved.clone())).collect();
     match claim {
         Claim::UpTo => {
             let Some(k) = ok.iter().rposition(|&v| v) else {
-                out.result = scan[0].clone();
+                out.result = first_solved;
                 out.notes.push(format!("no delay certified (smallest tried: {:.4e} s)", hs[0]));
                 return finish(out, tally, started);
             };
@@ -266,7 +321,7 @@ pub fn certified_intervals(
             match last {
                 Some(r) => out.result = r,
                 None => {
-                    out.result = scan[0].clone();
+                    out.result = first_solved;
                     out.notes.push(format!("no delay certified (smallest tried: {:.4e} s)", hs[0]));
                 }
             }
@@ -292,6 +347,11 @@ pub fn certified_intervals(
 
 fn finish(mut out: CertifiedIntervals, tally: Tally, started: std::time::Instant) -> CertifiedIntervals {
     out.solves = tally.solves;
+    out.skipped = tally.skipped;
+    if tally.skipped > 0 && out.solves > 0 {
+        out.notes
+            .push(format!("{} delay(s) not solved: known not to be certifiable (exactly unstable)", tally.skipped));
+    }
     out.undecided_solves = tally.undecided;
     out.solve_ms = tally.solve_ms;
     out.search_ms = started.elapsed().as_secs_f64() * 1e3;

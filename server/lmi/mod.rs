@@ -47,7 +47,7 @@ pub use delay_dependent::{
     max_delay_jensen, max_delay_jensen_rcc, max_delay_wirtinger, max_delay_wirtinger_rcc, wirtinger_constant,
     wirtinger_rcc_time_varying_delay,
 };
-pub use intervals::{CertifiedIntervals, Claim, certified_intervals};
+pub use intervals::{CertifiedIntervals, Claim, certified_intervals, certified_intervals_pruned};
 pub use model::{Affine, BlockLmi, LmiProblem, MatKind, MatVar, ModelError, ScalarKind, ScalarVar, Term, Values};
 pub use observer::{PAPER_17, lk_delay_independent, observer_lmi};
 pub use robust_delay::{
