@@ -289,13 +289,16 @@ fn block_form(blocks: &[ModalBlock], q: usize) -> Option<DMatrix<f64>> {
 }
 
 /// ‖M‖₂ of a square matrix; closed form for q ≤ 2 (for M = [[a, b], [c, d]],
-/// σ₁ = (√((a+d)² + (c−b)²) + √((a−d)² + (b+c)²))/2, free of cancellation), the SVD beyond.
+/// σ₁ = (√((a+d)² + (c−b)²) + √((a−d)² + (b+c)²))/2, free of cancellation; plain square
+/// roots rather than `hypot`, which is several times slower and whose overflow guard is not
+/// needed for entries bounded by κ(V) ≤ 10⁴), the SVD beyond.
 fn spectral_norm_small(m: &DMatrix<f64>) -> f64 {
     match m.nrows() {
         1 => m[(0, 0)].abs(),
         2 => {
             let (a, b, c, d) = (m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
-            0.5 * ((a + d).hypot(c - b) + (a - d).hypot(b + c))
+            let (p, q, r, t) = (a + d, c - b, a - d, b + c);
+            0.5 * ((p * p + q * q).sqrt() + (r * r + t * t).sqrt())
         }
         _ => norm2(m),
     }

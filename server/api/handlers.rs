@@ -696,7 +696,7 @@ pub(super) async fn create_job(
         let result = tokio::task::spawn_blocking(move || {
             let _permit = permit;
             let report = |p: BatchProgress| worker.set_progress(p.done_runs);
-            run_simulation(&st2, &req, &report)
+            st2.in_batch_pool(|| run_simulation(&st2, &req, &report))
         })
         .await;
         match result {

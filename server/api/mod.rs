@@ -179,6 +179,7 @@ struct Inner {
     recordings: RecordingStore,
     jobs: JobRegistry,
     cpu: Arc<Semaphore>,
+    batch_pool: Option<rayon::ThreadPool>,
     cache: ResponseCache,
     examples: Vec<ExampleEntry>,
     web_dir: PathBuf,
@@ -204,6 +205,7 @@ impl AppState {
         Ok(AppState(Arc::new(Inner {
             jobs: JobRegistry::new(limits.max_active_jobs, limits.max_finished_jobs),
             cpu: Arc::new(Semaphore::new(slots)),
+            batch_pool: batch_pool(),
             cache: ResponseCache::new(limits.cache),
             limits,
             recordings,
@@ -233,6 +235,17 @@ impl AppState {
         &self.0.jobs
     }
 
+    /// Run a background job's batch on its own pool of low-priority threads (nice 10, one
+    /// per core), so that interactive requests — whose interval searches use rayon's global
+    /// pool — are neither queued behind the batch's tasks nor slowed by more than the OS's
+    /// share for niced threads. Falls back to the global pool if the pool could not start.
+    pub fn in_batch_pool<T: Send>(&self, f: impl FnOnce() -> T + Send) -> T {
+        match &self.0.batch_pool {
+            Some(pool) => pool.install(f),
+            None => f(),
+        }
+    }
+
     /// The response cache.
     pub fn cache(&self) -> &ResponseCache {
         &self.0.cache
@@ -260,6 +273,29 @@ impl AppState {
 
     fn uptime(&self) -> Duration {
         self.0.started.elapsed()
+    }
+}
+
+/// The pool of [`AppState::in_batch_pool`].
+fn batch_pool() -> Option<rayon::ThreadPool> {
+    let threads = std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get);
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(|i| format!("ftsmc-batch-{i}"))
+        .start_handler(|_| lower_thread_priority())
+        .build()
+        .map_err(|e| tracing::warn!(error = %e, "no separate pool for batch jobs; they share the global pool"))
+        .ok()
+}
+
+/// Nice the calling thread by 10 (Linux, where the nice value is per thread: setpriority
+/// on the thread's own id). Elsewhere a no-op.
+fn lower_thread_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: gettid and setpriority take and return plain integers and touch no memory.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
     }
 }
 
