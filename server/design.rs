@@ -454,6 +454,13 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     }
 
     let mut warnings = g.notes.clone();
+    if let Some(rb) = surface.route_b.as_ref().filter(|rb| rb.on_box) {
+        warnings.push(format!(
+            "Route B's K lies on its search box |K_ij| ≤ {:.4} (K = {:?}): the surface is where the box stopped an objective that was still improving, not an optimum — expect large F and gains; give surface.route \"given\" with a chosen F, or surface.objective \"spectral_abscissa\"",
+            rb.k_box,
+            rb.k.iter().map(|v| (v * 1e4).round() / 1e4).collect::<Vec<_>>()
+        ));
+    }
     if !sliding.paper.is_feasible() && sliding.lk_delay_independent.is_feasible() {
         warnings.push(format!(
             "the paper's LMI (37) is not certified (status {}); the sliding motion is certified by the delay-independent LK condition",

@@ -182,6 +182,15 @@ pub struct RouteBReport {
     pub fixed_spectrum: bool,
     /// The search box |K_ij| ≤ k_box (K_BOX_FACTOR · 2‖(CB)⁺‖).
     pub k_box: f64,
+    /// Whether the chosen K lies on the box: some |K_ij| within 1 % of `k_box`. The optimum
+    /// is then an artefact of the box, not of the objective (it kept improving towards the
+    /// bound, usually through ever larger F and gains).
+    pub on_box: bool,
+}
+
+/// Whether some |K_ij| is within 1 % of the box bound (and the box is not empty).
+pub fn on_box(k: &[f64], k_box: f64) -> bool {
+    k_box > 0.0 && k.iter().any(|v| v.abs() >= 0.99 * k_box)
 }
 
 /// Route B searches K in the box |K_ij| ≤ K_BOX_FACTOR · 2‖(CB)⁺‖ (in the units of F, so the
@@ -571,6 +580,7 @@ pub fn route_b(
         free_parameters: dim,
         fixed_spectrum: dim == 0,
         k_box,
+        on_box: on_box(&best_k, k_box),
     });
     Ok(surface)
 }

@@ -388,3 +388,20 @@ fn the_modal_basis_wins_when_j_is_non_normal_in_the_orthonormal_one() {
     assert!(ko >= dense_sup * (1.0 - 1e-9) && ko <= dense_sup * 1.01, "k*_orth = {ko}, dense {dense_sup}");
     assert_eq!(r.surface.form.basis, ftsmc_studio::surface::Basis::Modal);
 }
+
+/// Route B's box on the matched example: C B = [0; 1], so ‖(CB)⁺‖ = 1 and the box is
+/// |K| ≤ 10·2·1 = 20; the observer-rate objective keeps improving towards it (K ≈ 20, the
+/// issue's measurement), so the report flags `on_box` and the design warns.
+#[test]
+fn a_surface_on_route_b_box_is_flagged() {
+    let r = design(&example("matched")).expect("design");
+    let rb = r.surface.route_b.as_ref().expect("route B");
+    assert!((rb.k_box - 20.0).abs() < 1e-12, "k_box = {}", rb.k_box);
+    let k = rb.k[(0, 0)];
+    assert!(k.abs() >= 0.99 * rb.k_box, "K = {k}");
+    assert!(rb.on_box);
+    assert!(r.warnings.iter().any(|w| w.starts_with("Route B's K lies on its search box")), "{:?}", r.warnings);
+    // The flag is the 1 % rule itself.
+    assert!(ftsmc_studio::surface::on_box(&[19.81], 20.0) && !ftsmc_studio::surface::on_box(&[19.79], 20.0));
+    assert!(!ftsmc_studio::surface::on_box(&[], 0.0));
+}

@@ -728,3 +728,44 @@ fn monte_carlo_streams_and_offsets_follow_the_documented_scheme() {
         assert!((r.final_state.x[0] - 0.5).abs() < 1e-14);
     }
 }
+
+/// `summary.e0_required` is the largest ‖e(0)‖ = ‖W^g(φ̂ − φ(0))‖ over the runs, computed
+/// here from the design's W^g, the guess and each run's x(0) (history.x0 + its Monte Carlo
+/// offset); the verdict-area sentence counts the runs it leaves uncovered, and with
+/// constants.e0 just above it no run is outside the theory.
+#[test]
+fn e0_required_covers_every_run_and_the_note_says_so() {
+    let mut v = example("matched");
+    let sim = &mut v["simulation"];
+    sim["horizon"] = json!(1.0);
+    sim["record_runs"] = json!(0);
+    sim["observer_guess"] = json!([0.5, 0.0, -0.25]);
+    sim["monte_carlo"] = json!({"runs": 3, "seed": 5, "x0_spread": 0.4});
+    let out = run(v.clone());
+    let serde_json::Value::Object(doc) = serde_json::to_value(&out).expect("json") else { panic!("not an object") };
+    let rows: Vec<Vec<f64>> = serde_json::from_value(doc["design"]["surface"]["Wg"].clone()).expect("Wg rows");
+    let wg = DMatrix::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j]);
+    let guess = DVector::from_vec(vec![0.5, 0.0, -0.25]);
+    let x0 = DVector::from_vec(vec![1.0, -0.5, 0.5]);
+    let mut worst: f64 = 0.0;
+    for r in &out.batch.runs {
+        let offset = DVector::from_vec(r.scenario.x0_offset.clone());
+        let e0 = (&wg * (&guess - (&x0 + offset))).norm();
+        assert!((r.metrics.e0_norm.expect("observer") - e0).abs() <= 1e-12 * e0.max(1.0), "run {}", r.index);
+        worst = worst.max(e0);
+    }
+    let req = out.batch.summary.e0_required.expect("e0_required");
+    assert!((req - worst).abs() <= 1e-12 * worst, "e0_required {req} vs {worst}");
+    let e0 = out.design.as_ref().expect("design").constants.e0;
+    let late = out.batch.runs.iter().filter(|r| r.metrics.e0_norm.is_some_and(|x| x > e0)).count();
+    assert!(late > 0, "the test needs runs with ‖e(0)‖ > e0 = {e0}");
+    let note = out.theory_note.clone().expect("a note");
+    assert!(note.starts_with(&format!("{late} of {} runs start with", out.batch.runs.len())), "{note}");
+    assert!(note.contains(&format!("{worst:.4}")), "{note}");
+
+    // constants.e0 just above the requirement: every run is covered, no note.
+    v["constants"]["e0"] = json!(worst * 1.001);
+    let covered = run(v);
+    assert_eq!(covered.batch.summary.outside_theory, 0, "{:?}", covered.theory_note);
+    assert_eq!(covered.theory_note, None);
+}

@@ -512,6 +512,8 @@ function renderOutcome(result, dBar) {
   lastResult = result;
   if (result.design) renderDesign(result.design, dBar);
   else renderVerdict(false, 'No design (open loop)', []);
+  // One sentence when any run is outside the theory, and why (the API's theory_note).
+  if (result.theory_note) $('#verdict .verdict')?.append(el('p', { class: 'theory-note', id: 'theory-note' }, '⚠ Runs outside the theory: ' + result.theory_note));
   const runs = result.runs || result.batch?.runs || [];
   renderPlots(runs);
   renderMetrics(runs, result.summary || result.batch?.summary);

@@ -300,6 +300,7 @@ fn schemas() -> Value {
     m.insert("SimulateRequest".into(), json!({ "allOf": [ { "$ref": "#/components/schemas/DesignRequest" },
             { "type": "object", "required": ["simulation"], "properties": { "simulation": { "$ref": "#/components/schemas/Simulation" } } } ] }));
     m.insert("SimulationResult".into(), json!({ "type": "object", "additionalProperties": true, "properties": {
+            "theory_note": { "type": ["string", "null"], "description": "one sentence when any run is outside the theory, and why (null when every run is covered)" },
             "design": { "$ref": "#/components/schemas/DesignReport" },
             "batch": { "type": "object", "description": "runs [{scenario, metrics, final_state, diverged, traces {t, x, sigma, u, e_norm, eta}}] and summary" },
             "recording": { "type": "string", "description": "Download URL /api/recordings/{id}" },

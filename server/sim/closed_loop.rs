@@ -1244,7 +1244,8 @@ fn run_one_sized<D: Dims>(
         if let (Some(e0n), Some(_)) = (metrics.e0_norm, mo.eta) {
             if e0n > mo.constants.e0 * (1.0 + 1e-12) {
                 reasons.push(format!(
-                    "‖e(0)‖ = {e0n:.4e} exceeds constants.e0 = {}: η(0) = k·e0 does not bound the initial observer error",
+                    "{} = {e0n:.4e} exceeds constants.e0 = {}: η(0) = k·e0 does not bound the initial observer error",
+                    super::E0_REASON_PREFIX,
                     mo.constants.e0
                 ));
             }

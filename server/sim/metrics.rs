@@ -313,6 +313,9 @@ pub struct Summary {
     pub reached_within_bound_fraction: Option<f64>,
     /// min/median/max of each metric.
     pub metrics: BTreeMap<&'static str, Stats>,
+    /// The smallest constants.e0 that covers every run's ‖e(0)‖ = ‖W^g(φ̂(0) − φ(0))‖ (the
+    /// largest of them; `null` without an observer). Lemmas 4/5 need ‖e(0)‖ ≤ e0.
+    pub e0_required: Option<f64>,
 }
 
 impl Summary {
@@ -354,6 +357,7 @@ impl Summary {
             reached_fraction: frac(reached),
             reached_within_bound_fraction: within,
             metrics,
+            e0_required: runs.iter().filter_map(|r| r.metrics.e0_norm).reduce(f64::max),
         }
     }
 }

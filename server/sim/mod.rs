@@ -191,6 +191,9 @@ pub struct SimulationOutcome {
     pub recording: Option<String>,
     /// Things worth knowing about the whole batch.
     pub warnings: Vec<String>,
+    /// One sentence for the verdict area when any run is outside the theory, and why
+    /// ([`theory_note`]); `null` when every run is covered.
+    pub theory_note: Option<String>,
     /// Full-rate traces for the recording (not in the JSON).
     #[serde(skip)]
     pub recorded: Vec<RecordedRun>,
@@ -266,6 +269,8 @@ impl Prepared {
         let s = &self.spec;
         let mut warnings = self.warnings.clone();
         warnings.extend(self.batch_reasons.iter().cloned());
+        let e0 = self.design.as_ref().map(|d| d.constants.e0);
+        let theory_note = theory_note(&batch, e0);
         SimulationOutcome {
             design: self.design.clone(),
             settings: SimSettings {
@@ -287,9 +292,43 @@ impl Prepared {
             batch,
             recording: None,
             warnings,
+            theory_note,
             recorded,
         }
     }
+}
+
+/// How a run's outside-theory reason for ‖e(0)‖ > e0 begins.
+pub(crate) const E0_REASON_PREFIX: &str = "‖e(0)‖";
+
+/// The verdict area's sentence about runs the proofs do not cover (SPEC §8; issue "Designs an
+/// engineer would deploy"): how many start with ‖e(0)‖ > e0 — Lemma 4/5's η(0) = k·e0 then
+/// does not bound the observer error, whatever the plot shows — with the e0 that would cover
+/// them and whether ‖e‖ ≤ η held anyway; then how many are outside for other reasons.
+pub fn theory_note(batch: &BatchResult, e0: Option<f64>) -> Option<String> {
+    let runs = &batch.runs;
+    let is_e0 = |why: &String| why.starts_with(E0_REASON_PREFIX);
+    let late: Vec<&RunResult> = runs.iter().filter(|r| r.outside_theory_reasons.iter().any(is_e0)).collect();
+    let others: Vec<&RunResult> =
+        runs.iter().filter(|r| r.outside_theory && r.outside_theory_reasons.iter().any(|w| !is_e0(w))).collect();
+    let mut parts = Vec::new();
+    if let (Some(e0), Some(worst)) = (e0, late.iter().filter_map(|r| r.metrics.e0_norm).reduce(f64::max)) {
+        let held = match late.iter().filter_map(|r| r.metrics.max_e_over_eta).reduce(f64::max) {
+            Some(q) if q <= 1.0 => format!("‖e‖ ≤ η held anyway, max ‖e‖/η = {q:.3}"),
+            Some(q) => format!("and ‖e‖ ≤ η failed, max ‖e‖/η = {q:.3}"),
+            None => "‖e‖/η was not measured".into(),
+        };
+        parts.push(format!(
+            "{} of {} runs start with ‖e(0)‖ up to {worst:.4} > e0 = {e0}, so the proof does not cover them ({held}): raise constants.e0 to at least {worst:.4} or give simulation.observer_guess closer to the initial state",
+            late.len(),
+            runs.len()
+        ));
+    }
+    if let Some(first) = others.first() {
+        let reason = first.outside_theory_reasons.iter().find(|w| !is_e0(w)).cloned().unwrap_or_default();
+        parts.push(format!("{} of {} runs are outside the theory: {reason}", others.len(), runs.len()));
+    }
+    (!parts.is_empty()).then(|| parts.join("; ") + ".")
 }
 
 /// Design, then run the batch (SPEC §8). `progress` is called after every finished run.

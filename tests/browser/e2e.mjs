@@ -527,6 +527,10 @@ try {
   const sm = /^(\d+) runs; reached the band: (\S+) %(?:; within ‖σ\(0\)‖\/α: (\S+) %)?; diverged: (\d+); outside theory: (\d+)$/.exec(summary);
   check(sm && Number(sm[1]) === s.runs && Number(sm[4]) === s.diverged && Number(sm[5]) === s.outside_theory, `the summary "${summary}" counts runs, diverged and outside-theory as the API does`);
   checkShown(sm[2], 100 * s.reached_fraction, 3, 'summary: reached the band (%)');
+  // Runs outside the theory are stated in the verdict area, in the API's words.
+  const note = await page.$eval('#verdict', v => v.querySelector('#theory-note')?.textContent ?? null);
+  if (s.outside_theory > 0) check(note !== null && result.theory_note && note.includes(result.theory_note), `the verdict area states why ${s.outside_theory} run(s) are outside the theory: "${note}"`);
+  else check(note === null && !result.theory_note, 'no outside-theory note when every run is covered');
   if (s.reached_within_bound_fraction !== null && s.reached_within_bound_fraction !== undefined) checkShown(sm[3], 100 * s.reached_within_bound_fraction, 3, 'summary: within the bound (%)');
 
   // Plots: what is drawn on each canvas.
