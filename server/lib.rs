@@ -36,6 +36,7 @@ pub mod observer;
 pub mod plant;
 pub mod request;
 pub mod surface;
+pub mod surfaces;
 
 pub mod api;
 pub mod examples;

@@ -34,6 +34,12 @@ enum Command {
         /// The design request (JSON).
         file: PathBuf,
     },
+    /// The Pareto set of output surfaces for a design request (observer rate, damping of the
+    /// sliding motion, ‖F‖), each candidate designed in full, as pretty JSON.
+    Surfaces {
+        /// The design request (JSON); its surface section is replaced by each candidate's F.
+        file: PathBuf,
+    },
     /// Delay analysis of x' = A x + Ad x(t − d(t)): the exact stability map (constant delay)
     /// and every criterion's certified intervals, as pretty JSON.
     Delay {
@@ -100,6 +106,14 @@ fn run_delay(file: &PathBuf) -> Result<ExitCode, String> {
     Ok(ExitCode::SUCCESS)
 }
 
+fn run_surfaces(file: &PathBuf) -> Result<ExitCode, String> {
+    let dto: DesignRequestDto = read_json_file(file)?;
+    let req = DesignRequest::try_from(dto).map_err(|e| format!("{}: {e}", file.display()))?;
+    let set = ftsmc_studio::surfaces::surfaces(&req).map_err(|e| format!("{}: {e}", e.field()))?;
+    print_json(&set)?;
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run_design(file: &PathBuf) -> Result<ExitCode, String> {
     let dto: DesignRequestDto = read_json_file(file)?;
     let req = DesignRequest::try_from(dto).map_err(|e| format!("{}: {e}", file.display()))?;
@@ -133,6 +147,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Some(Command::Design { file }) => run_design(&file),
         Some(Command::Delay { file }) => run_delay(&file),
+        Some(Command::Surfaces { file }) => run_surfaces(&file),
         // [sim] simulate dispatch
         Some(Command::Simulate { file, out }) => ftsmc_studio::sim::cli::run(&file, out.as_deref()),
         // [api] serve dispatch

@@ -301,6 +301,12 @@ pub fn regular_form(
 /// re-evaluated with [`bounds::K_GRID_POINTS`]).
 const SEARCH_GRID_POINTS: usize = 96;
 
+/// [`regular_form`] with k on Route B's coarse search grid (for searches; a chosen surface is
+/// re-evaluated with [`regular_form`]).
+pub fn regular_form_coarse(plant: &Plant, s: &DMatrix<f64>, beta: f64) -> Result<RegularForm, SurfaceError> {
+    regular_form_on_grid(plant, s, beta, None, SEARCH_GRID_POINTS)
+}
+
 fn regular_form_on_grid(
     plant: &Plant,
     s: &DMatrix<f64>,
@@ -387,7 +393,7 @@ fn finish(
 }
 
 /// Check rank(CB) = m, returning CB.
-fn cb_full_rank(plant: &Plant) -> Result<DMatrix<f64>, SurfaceError> {
+pub(crate) fn cb_full_rank(plant: &Plant) -> Result<DMatrix<f64>, SurfaceError> {
     let cb = &plant.c * &plant.b;
     let r = numerical_rank(&cb);
     if r.rank < plant.m() {
@@ -451,7 +457,12 @@ fn s_of_k(plant: &Plant, f0: &DMatrix<f64>, nb: &DMatrix<f64>, k: &[f64]) -> (DM
 }
 
 /// Nelder–Mead minimisation of `f` from `x0` with initial step `step`; returns (x, f(x), evals).
-fn nelder_mead(f: &mut dyn FnMut(&[f64]) -> f64, x0: &[f64], step: f64, max_evals: usize) -> (Vec<f64>, f64, usize) {
+pub(crate) fn nelder_mead(
+    f: &mut dyn FnMut(&[f64]) -> f64,
+    x0: &[f64],
+    step: f64,
+    max_evals: usize,
+) -> (Vec<f64>, f64, usize) {
     let d = x0.len();
     let mut simplex: Vec<Vec<f64>> = vec![x0.to_vec()];
     for i in 0..d {

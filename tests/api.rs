@@ -1526,3 +1526,40 @@ async fn errors_are_not_cached() {
     post(&s.app, "/api/lmi", &bad).await.problem(422, None);
     assert_eq!(get(&s.app, "/api/health").await.json()["cache"]["entries"], 0);
 }
+
+/// `POST /api/surfaces`: the Pareto set for the design request, each candidate a full design
+/// (its fields as the OpenAPI document lists them), the default choice among them; a bad
+/// plant is a 422 like `/api/design`'s.
+#[tokio::test]
+async fn surfaces_endpoint() {
+    let s = studio();
+    let r = post(&s.app, "/api/surfaces", &design_request()).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let v = r.json();
+    let c = v["candidates"].as_array().expect("candidates");
+    assert!(c.len() >= 3);
+    for x in c {
+        for f in [
+            "F",
+            "S",
+            "eig_J",
+            "observer_rate",
+            "min_damping",
+            "f_norm",
+            "gain_max",
+            "certified_delay",
+            "valid",
+            "reasons",
+            "on_box",
+        ] {
+            assert!(x.get(f).is_some(), "candidate without {f}: {x}");
+        }
+        assert!(x["eig_J"][0]["re"].is_number() && x["eig_J"][0]["im"].is_number());
+    }
+    let chosen = v["chosen"].as_u64().expect("chosen") as usize;
+    assert!(chosen < c.len() && c[chosen]["valid"] == true);
+    assert_eq!(v["cached"], false);
+    let mut bad = design_request();
+    bad["plant"]["B"] = json!([[0.0], [0.0], [0.0]]);
+    post(&s.app, "/api/surfaces", &bad).await.problem(422, Some("plant.B"));
+}

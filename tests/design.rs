@@ -405,3 +405,59 @@ fn a_surface_on_route_b_box_is_flagged() {
     assert!(ftsmc_studio::surface::on_box(&[19.81], 20.0) && !ftsmc_studio::surface::on_box(&[19.79], 20.0));
     assert!(!ftsmc_studio::surface::on_box(&[], 0.0));
 }
+
+/// The Pareto set of output surfaces (`ftsmc_studio::surfaces`) on the matched example:
+/// non-dominated on (observer rate ↓, damping ↑, ‖F‖ ↓); every candidate has S = F C, and eig J
+/// equals the non-zero spectrum of (I − B(SB)⁻¹S)A, computed here without W; the default
+/// choice follows the documented rule, recomputed here from the candidates.
+#[test]
+fn the_surface_set_is_a_checked_pareto_front() {
+    let req = example("matched");
+    let set = ftsmc_studio::surfaces::surfaces(&req).expect("set");
+    let c = &set.candidates;
+    assert!(c.len() >= 3, "{} candidates: {:?}", c.len(), set.notes);
+    let ax =
+        |x: &ftsmc_studio::surfaces::Candidate| (x.observer_rate.unwrap_or(f64::INFINITY), x.min_damping, x.f_norm);
+    for a in c {
+        for b in c {
+            let (p, q) = (ax(a), ax(b));
+            let dominates = p.0 <= q.0 && p.1 >= q.1 && p.2 <= q.2 && (p.0 < q.0 || p.1 > q.1 || p.2 < q.2);
+            assert!(!dominates, "{p:?} dominates {q:?}");
+        }
+    }
+    let (a, b, cm) = (&req.plant.a, &req.plant.b, &req.plant.c);
+    let (n, m) = (a.nrows(), b.ncols());
+    for x in c {
+        assert!((&x.f * cm - &x.s).norm() <= 1e-12 * x.s.norm(), "S ≠ F C");
+        let sb = &x.s * b;
+        let proj = DMatrix::<f64>::identity(n, n) - b * sb.try_inverse().expect("SB invertible") * &x.s;
+        let mut ev: Vec<nalgebra::Complex<f64>> = (&proj * a).complex_eigenvalues().iter().copied().collect();
+        ev.sort_by(|p, q| p.norm().total_cmp(&q.norm()));
+        let mut nonzero: Vec<(f64, f64)> = ev[m..].iter().map(|z| (z.re, z.im)).collect();
+        let mut j: Vec<(f64, f64)> = x.eig_j.iter().map(|z| (z.re, z.im)).collect();
+        for v in [&mut nonzero, &mut j] {
+            v.sort_by(|p, q| p.0.total_cmp(&q.0).then(p.1.total_cmp(&q.1)));
+        }
+        assert_eq!(nonzero.len(), j.len());
+        for (p, q) in nonzero.iter().zip(&j) {
+            assert!(
+                (p.0 - q.0).abs() < 1e-8 && (p.1 - q.1).abs() < 1e-8,
+                "eig J {j:?} vs sliding spectrum {nonzero:?}"
+            );
+        }
+        let damping = x.eig_j.iter().map(|z| -z.re / z.re.hypot(z.im)).fold(1.0, f64::min);
+        assert!((damping - x.min_damping).abs() < 1e-9);
+        assert!((ftsmc_studio::linalg::norm2(&x.f) - x.f_norm).abs() < 1e-12);
+    }
+    // The rule: among valid candidates with damping ≥ 0.5, the smallest ‖F‖ within 10 % of the best rate.
+    let ok: Vec<usize> = (0..c.len()).filter(|&i| c[i].valid && c[i].min_damping >= 0.5).collect();
+    let best = ok.iter().filter_map(|&i| c[i].observer_rate).fold(f64::INFINITY, f64::min);
+    let expect = ok
+        .iter()
+        .copied()
+        .filter(|&i| c[i].observer_rate.unwrap() <= 0.9 * best)
+        .min_by(|&p, &q| c[p].f_norm.total_cmp(&c[q].f_norm));
+    assert_eq!(set.chosen, expect);
+    let chosen = &c[set.chosen.expect("a valid, damped candidate")];
+    assert!(chosen.min_damping >= 0.5 && chosen.valid && !chosen.on_box);
+}

@@ -297,6 +297,21 @@ pub(super) async fn check(
 }
 
 // ---------------------------------------------------------------------------------------
+// POST /api/surfaces
+
+pub(super) async fn surfaces(
+    State(state): State<AppState>,
+    Keyed(dto, key): Keyed<DesignRequestDto>,
+) -> Result<Response, ApiError> {
+    if let Some(hit) = state.cache().get(&key) {
+        return Ok(Json(hit).into_response());
+    }
+    let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
+    let set = on_cpu(&state, move || crate::surfaces::surfaces(&req)).await??;
+    cache_and_respond(&state, key, &set)
+}
+
+// ---------------------------------------------------------------------------------------
 // POST /api/design
 
 pub(super) async fn design(

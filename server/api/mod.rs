@@ -6,6 +6,7 @@
 //! | GET  | `/api/examples` | the built-in example requests |
 //! | POST | `/api/check` | plant validation and assumptions A1–A5 |
 //! | POST | `/api/design` | the full design report |
+//! | POST | `/api/surfaces` | the Pareto set of output surfaces, each designed in full |
 //! | POST | `/api/lmi` | one named LMI criterion on given matrices |
 //! | POST | `/api/simulate` | design + a small batch, synchronously |
 //! | POST | `/api/jobs` | design + a large batch as a background job (202) |
@@ -55,6 +56,7 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("get", "/api/openapi.json"),
     ("post", "/api/check"),
     ("post", "/api/design"),
+    ("post", "/api/surfaces"),
     ("post", "/api/lmi"),
     ("post", "/api/delay"),
     ("post", "/api/simulate"),
@@ -317,6 +319,7 @@ pub fn router(state: AppState) -> Router {
         .route("/openapi.json", get(handlers::openapi))
         .route("/check", post(handlers::check))
         .route("/design", post(handlers::design))
+        .route("/surfaces", post(handlers::surfaces))
         .route("/lmi", post(handlers::lmi))
         .route("/delay", post(handlers::delay))
         .route("/simulate", post(handlers::simulate))

@@ -85,6 +85,10 @@ fn paths() -> Value {
             "description": "A design that is computed but not valid is still 200 with `valid: false` and every failed condition in `reasons`.",
             "requestBody": json_body("DesignRequest", "The design request"),
             "responses": with_errors(json_ok("200", "The design report", "DesignReport"), BODY_ERRORS) } }));
+    m.insert("/api/surfaces".into(), json!({ "post": {
+            "operationId": "surfaces", "summary": "The Pareto set of output surfaces (observer rate, damping of the sliding motion, ‖F‖), each designed in full",
+            "requestBody": json_body("DesignRequest", "The design request; its surface section is replaced by each candidate's F"),
+            "responses": with_errors(json_ok("200", "The set", "SurfaceSet"), BODY_ERRORS) } }));
     m.insert("/api/lmi".into(), json!({ "post": {
             "operationId": "lmi", "summary": "Solve one named LMI criterion on given matrices, with an independent certificate check",
             "requestBody": json_body("LmiRequest", "A criterion and its data"),
@@ -268,6 +272,16 @@ fn schemas() -> Value {
                               "mu2": { "type": "number", "default": 1.1, "exclusiveMinimum": 1 },
                               "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } } ],
             "discriminator": { "propertyName": "criterion" } }));
+    m.insert("SurfaceSet".into(), json!({ "type": "object", "required": ["candidates", "chosen", "objectives", "evaluations"], "properties": {
+            "cached": { "type": "boolean" },
+            "candidates": { "type": "array", "items": { "type": "object", "required": ["F", "S", "eig_J", "observer_rate", "min_damping", "f_norm", "gain_max", "certified_delay", "valid", "reasons", "on_box"], "properties": {
+                "F": { "$ref": "#/components/schemas/Matrix" }, "S": { "$ref": "#/components/schemas/Matrix" }, "K": { "$ref": "#/components/schemas/Matrix" },
+                "eig_J": { "type": "array", "items": { "type": "object", "properties": { "re": num, "im": num } } },
+                "observer_rate": opt_num, "lambda_max": num, "k_transient": opt_num, "min_damping": num, "f_norm": num, "gain_max": num,
+                "certified_delay": opt_num, "certified_delay_at_cap": { "type": "boolean" }, "valid": { "type": "boolean" }, "reasons": { "type": "array", "items": { "type": "string" } }, "on_box": { "type": "boolean" } } } },
+            "chosen": { "type": ["integer", "null"] }, "rule": { "type": "string" },
+            "objectives": { "type": "array", "items": { "type": "string" } }, "evaluations": { "type": "integer" }, "k_box": num, "search_ms": num,
+            "notes": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("DesignReport".into(), json!({ "type": "object", "additionalProperties": true, "description": "The full design (see the README for every member)",
             "properties": {
                 "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "name": { "type": "string" }, "dims": { "$ref": "#/components/schemas/Dims" },
