@@ -337,6 +337,74 @@ async function doDesign() {
   } catch (p) { showProblem(p); } finally { busy(false); }
 }
 
+// The Pareto set of output surfaces (POST /api/surfaces): a scatter of rate against ‖F‖.
+async function doSurfaces() {
+  clearErrors();
+  busy(true);
+  try {
+    const set = await api('POST', '/api/surfaces', buildDesign());
+    renderPareto(set);
+  } catch (p) { showProblem(p); } finally { busy(false); }
+}
+
+const SVG = 'http://www.w3.org/2000/svg';
+function svg(tag, attrs = {}, ...children) {
+  const e = document.createElementNS(SVG, tag);
+  for (const [k, v] of Object.entries(attrs)) e.setAttribute(k, v);
+  for (const c of children) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return e;
+}
+
+function dampingColour(d) {
+  const t = Math.max(0, Math.min(1, d));
+  return `hsl(${Math.round(120 * t)}, 70%, 42%)`;
+}
+
+function renderPareto(set) {
+  const box = $('#pareto');
+  box.replaceChildren();
+  const pts = set.candidates.map((c, i) => ({ c, i })).filter(p => p.c.observer_rate !== null && p.c.observer_rate !== undefined);
+  const W = 560, H = 260, L = 62, R = 12, T = 12, B = 38;
+  const xs = pts.map(p => p.c.f_norm), ys = pts.map(p => p.c.observer_rate);
+  const pad = (lo, hi) => (hi > lo ? [lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo)] : [lo - 1, hi + 1]);
+  const [x0, x1] = pad(Math.min(...xs), Math.max(...xs));
+  const [y0, y1] = pad(Math.min(...ys), Math.max(...ys));
+  const X = x => L + (x - x0) / (x1 - x0) * (W - L - R);
+  const Y = y => H - B - (y - y0) / (y1 - y0) * (H - T - B);
+  box.append(svg('rect', { x: L, y: T, width: W - L - R, height: H - T - B, fill: 'none', stroke: '#98a2b3' }));
+  for (const k of [0, 0.5, 1]) {
+    const xv = x0 + k * (x1 - x0), yv = y0 + k * (y1 - y0);
+    box.append(svg('text', { x: X(xv), y: H - B + 14, 'text-anchor': 'middle', 'font-size': 11 }, fmt(xv, 3)));
+    box.append(svg('text', { x: L - 6, y: Y(yv) + 4, 'text-anchor': 'end', 'font-size': 11 }, fmt(yv, 3)));
+  }
+  box.append(svg('text', { x: (L + W - R) / 2, y: H - 6, 'text-anchor': 'middle', 'font-size': 12 }, '‖F‖₂'));
+  box.append(svg('text', { x: 14, y: (T + H - B) / 2, 'text-anchor': 'middle', 'font-size': 12, transform: `rotate(-90 14 ${(T + H - B) / 2})` }, 'observer rate λ (1/s)'));
+  for (const { c, i } of pts) {
+    const eig = c.eig_J.map(z => z.im === 0 ? fmt(z.re) : `${fmt(z.re)} ${z.im < 0 ? '−' : '+'} ${fmt(Math.abs(z.im))}i`).join(', ');
+    const title = `F = ${matrixText(c.F)}\neig J = ${eig}\nλ = ${fmt(c.observer_rate)} 1/s, damping ${fmt(c.min_damping, 3)}, ‖F‖ = ${fmt(c.f_norm)}\nmax gain ${fmt(c.gain_max)}, certified delay ${c.certified_delay === null ? '—' : (c.certified_delay_at_cap ? '≥ ' : '') + fmt(c.certified_delay) + ' s'}\n${c.valid ? 'valid' : 'not valid: ' + c.reasons.join(', ')}${c.on_box ? '\non the search box' : ''}`;
+    const colour = dampingColour(c.min_damping);
+    const dot = svg('circle', {
+      cx: X(c.f_norm), cy: Y(c.observer_rate), r: 6, class: 'pareto-point', 'data-index': i,
+      fill: c.valid ? colour : 'white', stroke: colour, 'stroke-width': 2, style: 'cursor: pointer',
+    }, svg('title', {}, title));
+    dot.addEventListener('click', () => designWithSurface(c));
+    box.append(dot);
+    if (i === set.chosen) box.append(svg('circle', { cx: X(c.f_norm), cy: Y(c.observer_rate), r: 10, fill: 'none', stroke: '#101828', 'stroke-width': 1.5, class: 'pareto-chosen', 'pointer-events': 'none' }));
+  }
+  const ch = set.chosen !== null && set.chosen !== undefined ? set.candidates[set.chosen] : null;
+  $('#pareto-info').textContent = `${set.candidates.length} non-dominated surfaces from ${set.evaluations} evaluations (${fmt(set.search_ms, 3)} ms). Default choice: ${ch ? `F = ${matrixText(ch.F)}, λ = ${fmt(ch.observer_rate)}, damping ${fmt(ch.min_damping, 3)}` : 'none (no valid candidate)'} — ${set.rule}.${set.notes.length ? ' ' + set.notes.join(' ') : ''}`;
+  $('#sec-pareto').hidden = false;
+}
+
+// Design (and, if asked, simulate) with a candidate's F as the given surface.
+function designWithSurface(c) {
+  setVal('surface.route', 'given');
+  setVal('surface.F', JSON.stringify(c.F));
+  syncVisibility();
+  updatePreview();
+  return $('#pareto-simulate').checked ? doSimulate() : doDesign();
+}
+
 function progress(fraction, text) {
   $('#progress-wrap').hidden = false;
   $('#progress-bar').style.width = `${Math.round(100 * Math.max(0, Math.min(1, fraction)))}%`;
@@ -1009,6 +1077,7 @@ async function init() {
   $('#add-scenario').addEventListener('click', () => { $('#scenarios').append(scenarioRow({ uncertainty: 'adversarial', disturbance: 'adversarial', seed: $$('#scenarios tr').length + 1 })); updatePreview(); });
   $('#btn-check').addEventListener('click', doCheck);
   $('#btn-design').addEventListener('click', doDesign);
+  $('#btn-surfaces').addEventListener('click', doSurfaces);
   $('#btn-simulate').addEventListener('click', doSimulate);
   $('#delay-form').addEventListener('submit', doDelay);
   $('#delay-preset').addEventListener('change', () => {

@@ -604,6 +604,36 @@ try {
       `the ${name} screenshot matches ${path.relative(process.cwd(), refPath)}: mean |Δgray| ${mean.toFixed(2)} ≤ ${v.meanLimit}, cells off by > 40: ${(100 * offFraction).toFixed(2)} % ≤ ${100 * v.cellLimit} %`);
   }
   await lab.close();
+
+  // The Pareto set of output surfaces: one point per candidate with a rate, the default
+  // choice ringed; clicking a point designs with exactly that F (route "given").
+  const [surfResp] = await Promise.all([
+    page.waitForResponse(r => r.url().endsWith('/api/surfaces') && r.request().method() === 'POST', { timeout: 120_000 }),
+    page.click('#btn-surfaces'),
+  ]);
+  const set = await surfResp.json();
+  await page.waitForSelector('#sec-pareto:not([hidden]) .pareto-point', { timeout: 30_000 });
+  const points = await page.$$eval('#pareto .pareto-point', ps => ps.map(p => Number(p.getAttribute('data-index'))));
+  const withRate = set.candidates.map((c, i) => [c, i]).filter(([c]) => c.observer_rate !== null).map(([, i]) => i);
+  check(set.candidates.length >= 3 && JSON.stringify(points) === JSON.stringify(withRate), `the scatter draws the ${withRate.length} candidates with a rate (drawn: ${points.length})`);
+  check(await page.$$eval('#pareto .pareto-chosen', cs => cs.length) === (set.chosen === null ? 0 : 1), 'the default choice is ringed');
+  await page.locator('#sec-pareto').screenshot({ path: shot.replace(/\.png$/, '-pareto.png') });
+  // The last one drawn besides the default (nothing is drawn over it, so a real click reaches it).
+  const pick = set.candidates.map((c, i) => [c, i]).filter(([c, i]) => i !== set.chosen && c.valid && c.observer_rate !== null).map(([, i]) => i).pop() ?? -1;
+  check(pick >= 0, 'a valid candidate besides the default to click');
+  const [designResp] = await Promise.all([
+    page.waitForResponse(r => r.url().endsWith('/api/design') && r.request().method() === 'POST', { timeout: 120_000 }),
+    page.click(`#pareto .pareto-point[data-index="${pick}"]`),
+  ]);
+  const sent = designResp.request().postDataJSON();
+  const shownDesign = await designResp.json();
+  const want = set.candidates[pick].F;
+  const sameF = (a, b) => a.length === b.length && a.every((r, i) => r.every((x, j) => Math.abs(x - b[i][j]) <= 1e-12 * Math.max(1, Math.abs(b[i][j]))));
+  check(sent.surface && sent.surface.route === 'given' && sameF(sent.surface.F, want), `clicking point ${pick} designs with surface.route "given" and its F (${JSON.stringify(sent.surface)})`);
+  check(sameF(shownDesign.surface.F, want), `the design shown uses that F: ${JSON.stringify(shownDesign.surface.F)} vs ${JSON.stringify(want)}`);
+  await page.waitForFunction(() => /route given/.test(document.querySelector('#surface')?.textContent || ''), null, { timeout: 30_000 });
+  check(true, 'the surface section shows the given route');
+
   check(consoleErrors.length === 0, `no console errors (${consoleErrors.join(' | ')})`);
 } catch (e) {
   failed = true;
