@@ -30,12 +30,19 @@ use crate::bounds::{self, TransientConstant};
 use crate::linalg::{self, ComplexValue, cond, left_null_space, norm2, null_space, numerical_rank, pinv, serde_rows};
 use crate::plant::Plant;
 
+pub mod front;
+
 /// What Route B optimises over K (SPEC §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RouteBObjective {
-    /// Minimise the observer rate λ = λmax + kβ‖Jd‖ (must be < 0). Default.
+    /// The documented rule on the front of (observer rate, damping of eig J, ‖F‖)
+    /// ([`front::balanced`]): a well-damped sliding motion and a small output gain within
+    /// 10 % of the best damped observer rate. Default.
     #[default]
+    Balanced,
+    /// Minimise the observer rate λ = λmax + kβ‖Jd‖ (must be < 0); on the shipped examples
+    /// it runs into the box (`route_b.on_box`).
     ObserverRate,
     /// Minimise the spectral abscissa λmax of J (ignores the delay coupling).
     SpectralAbscissa,
@@ -172,7 +179,8 @@ pub struct RouteBReport {
     /// The free parameter K (m × (p − m)); empty when p = m.
     #[serde(rename = "K", with = "serde_rows")]
     pub k: DMatrix<f64>,
-    /// Objective value at K (+∞ replaced by a penalty ≥ 1e6 when J is not Hurwitz).
+    /// Objective value at K (+∞ replaced by a penalty ≥ 1e6 when J is not Hurwitz); for
+    /// `balanced`, the observer rate at K (k on the search grid).
     pub objective_value: f64,
     /// Objective evaluations.
     pub evaluations: usize,
@@ -440,7 +448,7 @@ fn objective(plant: &Plant, s: &DMatrix<f64>, obj: RouteBObjective, beta: f64, r
     let lmax = bounds::lambda_max(&form.j) / rho;
     match obj {
         RouteBObjective::SpectralAbscissa => lmax,
-        RouteBObjective::ObserverRate => {
+        RouteBObjective::ObserverRate | RouteBObjective::Balanced => {
             let best = form.candidates.iter().filter_map(|c| c.rate).fold(f64::INFINITY, f64::min);
             if best.is_finite() { best / rho } else { PENALTY + lmax }
         }
@@ -540,6 +548,26 @@ pub fn route_b(
     let mut best_k = vec![0.0; dim];
     let mut best_val;
     let rho = rate_scale(plant);
+    if objective_kind == RouteBObjective::Balanced {
+        let search = front::search(plant, beta, seed, restarts)?;
+        let fr = front::front(&search);
+        let chosen = front::balanced(&fr).map(|p| p.k.clone()).unwrap_or_else(|| vec![0.0; dim]);
+        let (f, s) = s_of_k(plant, &f0, &nb, &chosen);
+        let value = objective(plant, &s, RouteBObjective::ObserverRate, beta, rho);
+        let form = regular_form(plant, &s, beta, None)?;
+        let mut surface = finish(plant, "output", s, f, form, fc_tolerance);
+        surface.route_b = Some(RouteBReport {
+            objective: objective_kind,
+            k: DMatrix::from_column_slice(m, r, &chosen),
+            objective_value: value * rho,
+            evaluations: search.evaluations,
+            free_parameters: dim,
+            fixed_spectrum: dim == 0,
+            k_box: search.k_box,
+            on_box: on_box(&chosen, search.k_box),
+        });
+        return Ok(surface);
+    }
     {
         let (_, s) = s_of_k(plant, &f0, &nb, &best_k);
         best_val = objective(plant, &s, objective_kind, beta, rho);

@@ -10,23 +10,21 @@
 //! | `min_damping` | min over eig J of −Re λ/\|λ\| | higher |
 //! | `f_norm` | ‖F‖₂ (the output gain the switching term multiplies) | lower |
 //!
-//! **Search.** Every objective evaluation of Route B's cheap form (k on the coarse grid) is
-//! kept. A seeded multi-start Nelder–Mead runs on each of [`SWEEP`] scalarisations
-//! w·(rate/ρ) − (1 − w)·damping + 0.05·log(‖F‖/‖(CB)⁺‖) (ρ = max(‖A‖, ‖Ad‖), so the
-//! sweep is the same in every unit system), with K inside a wide box |K_ij| ≤
-//! [`BOX_FACTOR`]·2‖(CB)⁺‖ that only bounds the search: a candidate within 1 % of it is
-//! flagged `on_box`. The non-dominated points of everything evaluated on the three axes
-//! form the front; at most [`MAX_CANDIDATES`] of them, spread evenly along ‖F‖, are
+//! **Search.** The front of [`crate::surface::front`] (seeded multi-start Nelder–Mead on seven
+//! unit-free scalarisations, every evaluation kept, K in a wide box that only bounds the
+//! search: a candidate within 1 % of it is flagged `on_box`); at most [`MAX_CANDIDATES`] of
+//! its points, spread evenly along ‖F‖, are
 //! designed in full (k on the fine grid, gains, every LMI certificate, the delay charts) with
 //! `surface.route = "given"` and that F, in parallel (deterministic: each candidate is an
 //! independent design). The final set is filtered for non-dominance again on the full
 //! designs' values.
 //!
-//! **Default choice** ([`choose`]): among valid candidates with min_damping ≥ 0.5, take the
-//! best observer rate; the chosen surface is the smallest ‖F‖ whose rate is within 10 % of
-//! it. Without such a candidate, the valid candidate with the best damping. The rule prefers
-//! a surface with well-damped sliding motion and a small output gain to the last few
-//! percent of observer rate, which the box-bound optimum of Route B buys with ever larger F.
+//! **Default choice** ([`choose`]): the rule of [`crate::surface::front::balanced`] — Route B's
+//! default objective — on the full designs: among valid candidates with min_damping ≥ 0.5,
+//! the smallest ‖F‖ whose observer rate is within 10 % of their best; without one, the valid
+//! candidate with the best damping. The rule prefers a well-damped sliding motion and a small
+//! output gain to the last few percent of observer rate, which the box-bound optimum of the
+//! `observer_rate` objective buys with ever larger F.
 //!
 //! **Certified delay.** For each candidate, the largest d̄ with [0, d̄] certified for the
 //! *uncertain* sliding motion by the robust delay-dependent criteria of the design's delay
@@ -34,26 +32,17 @@
 //! chart has no robust entry. Reported, not a dominance axis.
 
 use nalgebra::DMatrix;
-use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::design::{DesignError, design};
-use crate::linalg::{ComplexValue, eigenvalues, left_null_space, norm2, pinv};
+use crate::linalg::{ComplexValue, norm2};
 use crate::request::DesignRequest;
-use crate::surface::{self, SurfaceSpec};
-
-/// Scalarisation weights w of the sweep (see the module doc).
-pub const SWEEP: [f64; 7] = [0.0, 0.15, 0.3, 0.5, 0.7, 0.85, 1.0];
-
-/// The search box, in units of 2‖(CB)⁺‖ (Route B's own box is 10).
-pub const BOX_FACTOR: f64 = 100.0;
+use crate::surface::SurfaceSpec;
+use crate::surface::front::{self, min_damping, non_dominated};
 
 /// Most candidates designed in full.
 pub const MAX_CANDIDATES: usize = 12;
-
-/// Nelder–Mead evaluations per start.
-const EVALS_PER_START: usize = 150;
 
 /// One surface of the set.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -116,34 +105,6 @@ pub struct SurfaceSet {
     pub notes: Vec<String>,
 }
 
-/// One evaluated point of the search: (rate/ρ, damping, ‖F‖/‖F0‖, K).
-#[derive(Debug, Clone)]
-struct Point {
-    rate: f64,
-    damping: f64,
-    f_rel: f64,
-    k: Vec<f64>,
-}
-
-/// a dominates b (minimising rate and f, maximising damping).
-fn dominates(a: (f64, f64, f64), b: (f64, f64, f64)) -> bool {
-    let no_worse = a.0 <= b.0 && a.1 >= b.1 && a.2 <= b.2;
-    let better = a.0 < b.0 || a.1 > b.1 || a.2 < b.2;
-    no_worse && better
-}
-
-/// Indices of the non-dominated entries of `v` (first of equal ones kept).
-fn non_dominated(v: &[(f64, f64, f64)]) -> Vec<usize> {
-    (0..v.len())
-        .filter(|&i| !v.iter().enumerate().any(|(j, &o)| j != i && (dominates(o, v[i]) || (o == v[i] && j < i))))
-        .collect()
-}
-
-/// min over eig J of −Re λ/|λ| (1 for an empty spectrum).
-pub fn min_damping(j: &DMatrix<f64>) -> f64 {
-    eigenvalues(j).iter().map(|z| if z.norm() > 0.0 { -z.re / z.norm() } else { 0.0 }).fold(1.0, f64::min)
-}
-
 /// The default choice (module doc): an index into `c`.
 pub fn choose(c: &[Candidate]) -> Option<usize> {
     let damped: Vec<usize> =
@@ -166,104 +127,28 @@ pub fn choose(c: &[Candidate]) -> Option<usize> {
 /// Fails only when the plant admits no output surface (B or CB rank-deficient).
 pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
     let started = std::time::Instant::now();
-    let plant = &req.plant;
-    let beta = req.constants.beta;
-    surface::b_full_rank(plant)?;
-    let cb = surface::cb_full_rank(plant)?;
-    let f0 = pinv(&cb);
-    let nb = left_null_space(&cb);
-    let (m, r) = (plant.m(), nb.ncols());
-    let dim = m * r;
-    let f0_norm = norm2(&f0).max(f64::MIN_POSITIVE);
-    let rho = {
-        let v = norm2(&plant.a).max(norm2(&plant.ad));
-        if v > 0.0 && v.is_finite() { v } else { 1.0 }
+    let (seed, restarts) = match req.surface {
+        SurfaceSpec::Output { seed, restarts, .. } => (seed, restarts),
+        _ => (0, 3),
     };
-    let k_box = BOX_FACTOR * 2.0 * f0_norm;
-    let seed = match req.surface {
-        SurfaceSpec::Output { seed, .. } => seed,
-        _ => 0,
-    };
-    let restarts = match req.surface {
-        SurfaceSpec::Output { restarts, .. } => restarts.max(1),
-        _ => 3,
-    };
+    let search = front::search(&req.plant, req.constants.beta, seed, restarts)?;
     let mut notes = Vec::new();
-    let eval = |k: &[f64]| -> Option<Point> {
-        let kmat = DMatrix::from_column_slice(m, r, k);
-        let f = &f0 + &kmat * nb.transpose();
-        let s = &f * &plant.c;
-        let form = surface::regular_form_coarse(plant, &s, beta).ok()?;
-        let rate = form.candidates.iter().filter_map(|c| c.rate).fold(f64::INFINITY, f64::min);
-        if !rate.is_finite() || !(crate::bounds::lambda_max(&form.j) < 0.0) {
-            return None;
-        }
-        Some(Point { rate: rate / rho, damping: min_damping(&form.j), f_rel: norm2(&f) / f0_norm, k: k.to_vec() })
-    };
-    let mut points: Vec<Point> = Vec::new();
-    let mut evaluations = 0usize;
-    if dim == 0 {
+    if search.nb.ncols() == 0 {
         notes.push("p = m: F = (CB)⁻¹ is the only output surface; the set has one candidate".into());
-        if let Some(p) = eval(&[]) {
-            points.push(p);
-        }
-        evaluations = 1;
-    } else {
-        let scale = 2.0 * f0_norm;
-        // Per weight: its starts (K = 0 and seeded random ones), searched in parallel.
-        let runs: Vec<(Vec<Point>, usize)> = SWEEP
-            .par_iter()
-            .enumerate()
-            .map(|(wi, &w)| {
-                let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-                    seed ^ (0x9e37_79b9_7f4a_7c15u64.wrapping_mul(wi as u64 + 1)),
-                );
-                let mut starts = vec![vec![0.0; dim]];
-                for _ in 0..restarts {
-                    starts.push((0..dim).map(|_| rng.random_range(-scale..scale)).collect());
-                }
-                let mut seen = Vec::new();
-                let mut evals = 0;
-                for x0 in starts {
-                    let mut f = |k: &[f64]| {
-                        evals += 1;
-                        if k.iter().any(|v| v.abs() > k_box) {
-                            return 1e6 + k.iter().map(|v| (v.abs() - k_box).max(0.0)).sum::<f64>() / k_box;
-                        }
-                        match eval(k) {
-                            Some(p) => {
-                                let v = w * p.rate - (1.0 - w) * p.damping + 0.05 * p.f_rel.ln();
-                                seen.push(p);
-                                v
-                            }
-                            None => 1e6,
-                        }
-                    };
-                    surface::nelder_mead(&mut f, &x0, 0.25 * scale, EVALS_PER_START);
-                }
-                (seen, evals)
-            })
-            .collect();
-        for (seen, e) in runs {
-            points.extend(seen);
-            evaluations += e;
-        }
     }
-    // The front of everything evaluated, spread along ‖F‖.
-    let axes: Vec<(f64, f64, f64)> = points.iter().map(|p| (p.rate, p.damping, p.f_rel)).collect();
-    let mut front: Vec<&Point> = non_dominated(&axes).into_iter().map(|i| &points[i]).collect();
-    front.sort_by(|a, b| a.f_rel.total_cmp(&b.f_rel).then(a.rate.total_cmp(&b.rate)));
-    let picked: Vec<&Point> = if front.len() <= MAX_CANDIDATES {
-        front
+    let fr = front::front(&search);
+    let picked: Vec<&front::Point> = if fr.len() <= MAX_CANDIDATES {
+        fr
     } else {
-        (0..MAX_CANDIDATES).map(|i| front[i * (front.len() - 1) / (MAX_CANDIDATES - 1)]).collect()
+        (0..MAX_CANDIDATES).map(|i| fr[i * (fr.len() - 1) / (MAX_CANDIDATES - 1)]).collect()
     };
+    let (m, r) = (search.f0.nrows(), search.nb.ncols());
     // Full designs of the picked surfaces, in parallel.
     let designed: Vec<Result<Candidate, DesignError>> = picked
         .par_iter()
         .map(|p| {
             let kmat = DMatrix::from_column_slice(m, r, &p.k);
-            let f = &f0 + &kmat * nb.transpose();
+            let f = search.f_of(&p.k);
             let mut sub = req.clone();
             sub.surface = SurfaceSpec::Given { f: f.clone() };
             let d = design(&sub)?;
@@ -295,7 +180,7 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
                 certified_delay_at_cap: robust.is_some_and(|r| r.1),
                 valid: d.valid,
                 reasons: d.reasons.iter().map(|r| r.id.clone()).collect(),
-                on_box: surface::on_box(&p.k, k_box),
+                on_box: search.on_box(p),
             })
         })
         .collect();
@@ -311,7 +196,7 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
         all.iter().map(|c| (c.observer_rate.unwrap_or(f64::INFINITY), c.min_damping, c.f_norm)).collect();
     let keep = non_dominated(&axes);
     let candidates: Vec<Candidate> = keep.into_iter().map(|i| all[i].clone()).collect();
-    if candidates.len() < 3 && dim > 0 {
+    if candidates.len() < 3 && r > 0 {
         notes.push(format!("the front found has {} non-dominated surface(s) only", candidates.len()));
     }
     let chosen = choose(&candidates);
@@ -320,30 +205,9 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
         chosen,
         rule: "among valid candidates with min_damping ≥ 0.5, the smallest ‖F‖ whose observer rate is within 10 % of their best; without one, the valid candidate with the best damping".into(),
         objectives: ["observer_rate ↓", "min_damping ↑", "f_norm ↓"],
-        evaluations,
-        k_box,
+        evaluations: search.evaluations,
+        k_box: search.k_box,
         search_ms: started.elapsed().as_secs_f64() * 1e3,
         notes,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn dominance_on_three_axes() {
-        assert!(dominates((-2.0, 0.6, 1.0), (-1.0, 0.5, 1.0)));
-        assert!(!dominates((-2.0, 0.4, 1.0), (-1.0, 0.5, 1.0)));
-        assert!(!dominates((-1.0, 0.5, 1.0), (-1.0, 0.5, 1.0)));
-        let v = [(-1.0, 0.5, 1.0), (-2.0, 0.6, 1.0), (-3.0, 0.1, 2.0), (-2.0, 0.6, 1.0)];
-        assert_eq!(non_dominated(&v), vec![1, 2]);
-    }
-
-    #[test]
-    fn damping_of_known_spectra() {
-        // eig = −1 ± i: damping 1/√2; −2 (real): 1.
-        let j = nalgebra::dmatrix![-1.0, 1.0, 0.0; -1.0, -1.0, 0.0; 0.0, 0.0, -2.0];
-        assert!((min_damping(&j) - 0.5f64.sqrt()).abs() < 1e-12);
-    }
 }

@@ -236,18 +236,22 @@ fn scalar_sliding_plant(a11: f64, b: f64, dmax: f64, surface: serde_json::Value)
 }
 
 #[test]
-fn route_b_default_objective_searches_the_free_parameter() {
+fn route_b_observer_rate_objective_searches_the_free_parameter() {
     // With a11 = 0, b = 0: J = −K, Jd = 0; k* = 1 (scalar), so the observer rate is
-    // λ = −K and the default objective (observer_rate) wants K as large as the box allows.
+    // λ = −K and the observer_rate objective wants K as large as the box allows.
     // (CB)⁺ = [0 1], ‖(CB)⁺‖ = 1: the box is |K| ≤ 10·max(1, 2·1) = 20 (README, Route B).
-    let r = design(&request(scalar_sliding_plant(0.0, 0.0, 0.5, json!({"route": "output"}))).unwrap()).unwrap();
+    let r = design(
+        &request(scalar_sliding_plant(0.0, 0.0, 0.5, json!({"route": "output", "objective": "observer_rate"})))
+            .unwrap(),
+    )
+    .unwrap();
     let rb = r.surface.route_b.as_ref().expect("route B report");
     assert_eq!(rb.free_parameters, 1, "m(p − m) = 1·(2 − 1)");
     assert!(!rb.fixed_spectrum);
     assert!((rb.k_box - 20.0).abs() < 1e-12, "k_box = {}", rb.k_box);
     assert!(
         matches!(rb.objective, ftsmc_studio::surface::RouteBObjective::ObserverRate),
-        "default objective {:?}",
+        "objective {:?}",
         rb.objective
     );
     let k = rb.k[(0, 0)];
@@ -259,7 +263,12 @@ fn route_b_default_objective_searches_the_free_parameter() {
 
     // Same seed → the same surface, bit for bit; restarts and seed are honoured.
     let again = |restarts: u32, seed: u64| {
-        let j = scalar_sliding_plant(0.0, 0.0, 0.5, json!({"route": "output", "restarts": restarts, "seed": seed}));
+        let j = scalar_sliding_plant(
+            0.0,
+            0.0,
+            0.5,
+            json!({"route": "output", "objective": "observer_rate", "restarts": restarts, "seed": seed}),
+        );
         design(&request(j).unwrap()).unwrap().surface.route_b.unwrap()
     };
     let (a, b) = (again(4, 7), again(4, 7));
@@ -389,12 +398,16 @@ fn the_modal_basis_wins_when_j_is_non_normal_in_the_orthonormal_one() {
     assert_eq!(r.surface.form.basis, ftsmc_studio::surface::Basis::Modal);
 }
 
-/// Route B's box on the matched example: C B = [0; 1], so ‖(CB)⁺‖ = 1 and the box is
-/// |K| ≤ 10·2·1 = 20; the observer-rate objective keeps improving towards it (K ≈ 20, the
-/// issue's measurement), so the report flags `on_box` and the design warns.
+/// Route B's box on the matched example with the observer_rate objective: C B = [0; 1], so
+/// ‖(CB)⁺‖ = 1 and the box is |K| ≤ 10·2·1 = 20; the objective keeps improving towards it
+/// (K ≈ 20, the measurement), so the report flags `on_box` and the design warns. The
+/// default (balanced) objective stops inside, with damping ≥ 0.5.
 #[test]
 fn a_surface_on_route_b_box_is_flagged() {
-    let r = design(&example("matched")).expect("design");
+    let e = ftsmc_studio::examples::find("matched").expect("example");
+    let mut j: serde_json::Value = serde_json::from_str(e.json).expect("json");
+    j["surface"] = json!({"route": "output", "objective": "observer_rate"});
+    let r = design(&request(j).expect("request")).expect("design");
     let rb = r.surface.route_b.as_ref().expect("route B");
     assert!((rb.k_box - 20.0).abs() < 1e-12, "k_box = {}", rb.k_box);
     let k = rb.k[(0, 0)];
@@ -404,6 +417,12 @@ fn a_surface_on_route_b_box_is_flagged() {
     // The flag is the 1 % rule itself.
     assert!(ftsmc_studio::surface::on_box(&[19.81], 20.0) && !ftsmc_studio::surface::on_box(&[19.79], 20.0));
     assert!(!ftsmc_studio::surface::on_box(&[], 0.0));
+    let d = design(&example("matched")).expect("default design");
+    let rb = d.surface.route_b.as_ref().expect("route B");
+    assert!(!rb.on_box && rb.k[(0, 0)].abs() < 0.5 * rb.k_box, "K = {}", rb.k);
+    let damping = d.surface.eig_j.iter().map(|z| -z.re / z.re.hypot(z.im)).fold(1.0, f64::min);
+    assert!(damping >= 0.5, "damping {damping}");
+    assert!(!d.warnings.iter().any(|w| w.starts_with("Route B's K lies on its search box")));
 }
 
 /// The Pareto set of output surfaces (`ftsmc_studio::surfaces`) on the matched example:

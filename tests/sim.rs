@@ -741,6 +741,8 @@ fn e0_required_covers_every_run_and_the_note_says_so() {
     sim["record_runs"] = json!(0);
     sim["observer_guess"] = json!([0.5, 0.0, -0.25]);
     sim["monte_carlo"] = json!({"runs": 3, "seed": 5, "x0_spread": 0.4});
+    // An e0 below some runs' ‖e(0)‖ (the example's own e0 covers its runs).
+    v["constants"]["e0"] = json!(0.5);
     let out = run(v.clone());
     let serde_json::Value::Object(doc) = serde_json::to_value(&out).expect("json") else { panic!("not an object") };
     let rows: Vec<Vec<f64>> = serde_json::from_value(doc["design"]["surface"]["Wg"].clone()).expect("Wg rows");

@@ -124,7 +124,7 @@ function fillForm(req) {
 
   const s = base.surface || { route: 'output' };
   setVal('surface.route', s.route || 'output');
-  setVal('surface.objective', s.objective || 'observer_rate');
+  setVal('surface.objective', s.objective || 'balanced');
   setVal('surface.restarts', s.restarts ?? '');
   setVal('surface.seed', s.seed ?? '');
   setVal('surface.eigenvalues', s.eigenvalues ? JSON.stringify(s.eigenvalues) : '');

@@ -159,7 +159,7 @@ fn schemas() -> Value {
             "delay": { "$ref": "#/components/schemas/Delay" } } }));
     m.insert("Surface".into(), json!({ "description": "Sliding-surface route (default output)", "oneOf": [
             { "type": "object", "required": ["route"], "properties": { "route": { "const": "output" },
-                "objective": { "type": "string", "default": "observer_rate" }, "restarts": { "type": "integer", "default": 4, "maximum": 64 },
+                "objective": { "enum": ["balanced", "observer_rate", "spectral_abscissa"], "default": "balanced", "description": "balanced: the documented rule on the front of (observer rate, damping, ‖F‖); observer_rate, spectral_abscissa: the single objectives" }, "restarts": { "type": "integer", "default": 4, "maximum": 64 },
                 "seed": { "type": "integer", "default": 1 } } },
             { "type": "object", "required": ["route", "eigenvalues"], "properties": { "route": { "const": "eigenstructure" },
                 "eigenvalues": { "type": "array", "description": "n − m values; complex ones as [re, im], conjugate pairs complete",

@@ -357,12 +357,14 @@ try {
 
   // Through the form, a job long enough to show progress and with every run visible in every
   // plot: the second scenario random (Σ piecewise, ζ random) instead of adversarial, 2 Monte
-  // Carlo runs per scenario with spread initial states (seed 4: no two runs' curves coincide),
+  // Carlo runs per scenario with spread initial states (seed 7: no two runs' curves coincide
+  // for the example's default, balanced surface; seeds 1–6 hide a run under another in σ —
+  // FTSMC_BROWSER_MC_SEED tries another),
   // a 4 s horizon at a 5 µs step (6 runs × 800 000 steps, about 1.5 s on 2 idle cores).
   await page.selectOption('#scenarios tr:nth-child(2) .sc-uncertainty', 'random_piecewise');
   await page.selectOption('#scenarios tr:nth-child(2) .sc-disturbance', 'random');
   await page.fill('input[name="simulation.monte_carlo.runs"]', '2');
-  await page.fill('input[name="simulation.monte_carlo.seed"]', '4');
+  await page.fill('input[name="simulation.monte_carlo.seed"]', process.env.FTSMC_BROWSER_MC_SEED || '7');
   await page.fill('input[name="simulation.monte_carlo.x0_spread"]', '0.5');
   await page.fill('input[name="simulation.horizon"]', '4');
   await page.fill('input[name="simulation.step"]', '0.000005');
