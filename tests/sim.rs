@@ -771,3 +771,31 @@ fn e0_required_covers_every_run_and_the_note_says_so() {
     assert_eq!(covered.batch.summary.outside_theory, 0, "{:?}", covered.theory_note);
     assert_eq!(covered.theory_note, None);
 }
+
+/// The shipped examples' default runs (examples/*.json with the FTSMC controller) start and
+/// stay inside the theory: ‖e(0)‖ ≤ e0 (η(0) = k·e0 bounds the initial observer error),
+/// ‖e‖ ≤ η throughout, ‖z‖ ≤ γ, and no run is marked outside the theory.
+#[test]
+fn the_examples_default_runs_are_inside_the_theory() {
+    for name in ["matched", "mismatched"] {
+        let v = example(name);
+        let c = &v["constants"];
+        let (e0, gamma) = (c["e0"].as_f64().expect("e0"), c["gamma"].as_f64().expect("gamma"));
+        let out = run(v);
+        assert!(out.design.as_ref().is_some_and(|d| d.valid), "{name}: the design is not valid");
+        assert!(!out.batch.runs.is_empty());
+        for r in &out.batch.runs {
+            let m = &r.metrics;
+            assert!(m.e0_norm.expect("observer") <= e0, "{name} run {}: ‖e(0)‖ = {:?} > e0 = {e0}", r.index, m.e0_norm);
+            assert!(m.max_e_over_eta.expect("η") <= 1.0, "{name} run {}: max ‖e‖/η = {:?}", r.index, m.max_e_over_eta);
+            assert!(
+                m.max_z_norm.expect("z") <= gamma,
+                "{name} run {}: max ‖z‖ = {:?} > γ = {gamma}",
+                r.index,
+                m.max_z_norm
+            );
+            assert!(!r.outside_theory, "{name} run {}: {:?}", r.index, r.outside_theory_reasons);
+        }
+        assert_eq!(out.theory_note, None, "{name}");
+    }
+}
