@@ -134,9 +134,10 @@ pub fn search(plant: &Plant, beta: f64, seed: u64, restarts: usize) -> Result<Se
         return Ok(out);
     }
     let scale = 2.0 * f0_norm;
-    let restarts = restarts.max(1);
-    // Per weight: K = 0 and seeded random starts; the weights run in parallel, each with its
-    // own generator, so the result does not depend on the thread count.
+    // Per weight: K = 0, plus the `restarts` seeded random starts dealt round-robin over the
+    // weights (the sweep itself spreads the searches; default 4 → 11 starts in all). The
+    // weights run in parallel, each with its own generator, so the result does not depend on
+    // the thread count.
     let runs: Vec<(Vec<Point>, usize)> = SWEEP
         .par_iter()
         .enumerate()
@@ -144,7 +145,7 @@ pub fn search(plant: &Plant, beta: f64, seed: u64, restarts: usize) -> Result<Se
             let stream = 0x9e37_79b9_7f4a_7c15u64.wrapping_mul(wi as u64 + 1);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ stream);
             let mut starts = vec![vec![0.0; dim]];
-            for _ in 0..restarts {
+            for _ in (wi..restarts).step_by(SWEEP.len()) {
                 starts.push((0..dim).map(|_| rng.random_range(-scale..scale)).collect());
             }
             let mut seen = Vec::new();

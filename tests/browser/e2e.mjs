@@ -357,9 +357,8 @@ try {
 
   // Through the form, a job long enough to show progress and with every run visible in every
   // plot: the second scenario random (Σ piecewise, ζ random) instead of adversarial, 2 Monte
-  // Carlo runs per scenario with spread initial states (seed 7: no two runs' curves coincide
-  // for the example's default, balanced surface; seeds 1–6 hide a run under another in σ —
-  // FTSMC_BROWSER_MC_SEED tries another),
+  // Carlo runs per scenario with spread initial states (seed 7; FTSMC_BROWSER_MC_SEED tries
+  // another — the plot checks below accept a run overdrawn by later runs on the same curve),
   // a 4 s horizon at a 5 µs step (6 runs × 800 000 steps, about 1.5 s on 2 idle cores).
   await page.selectOption('#scenarios tr:nth-child(2) .sc-uncertainty', 'random_piecewise');
   await page.selectOption('#scenarios tr:nth-child(2) .sc-disturbance', 'random');
@@ -550,8 +549,17 @@ try {
     const top = (p.minY - ay) / ah, bottom = (ay + ah - 1 - p.maxY) / ah;
     check(top > 0.01 && top < 0.1 && bottom > 0.01 && bottom < 0.1,
       `the ${name} plot is scaled to its data: the series reach to ${(100 * top).toFixed(1)} % of the top and ${(100 * bottom).toFixed(1)} % of the bottom of the plot area (5 % padding)`);
-    const distinct = p.perColour.filter(n => n >= 20).length;
-    check(distinct === shown, `the ${name} plot shows ${distinct} distinct run colours for ${shown} runs (pixels per legend colour: ${p.perColour.join(', ')}; at least 20 each)`);
+    // Every run's colour is visible (≥ 20 pixels), unless runs drawn after it pass within
+    // 2.5 px of its curve (at this plot's scale) at all but 5 % of its samples: then it is
+    // overdrawn, not missing.
+    const series = { 'plot-sigma': r => r.traces.sigma, 'plot-x': r => r.traces.x, 'plot-u': r => r.traces.u, 'plot-e': r => r.traces.e_norm.map((e, k) => [e / r.traces.eta[k]]) }[id];
+    const values = runs.slice(0, shown).map(r => series(r).map(v => (Array.isArray(v) ? v : [v])));
+    const flat = values.flat(2).filter(Number.isFinite);
+    const pxPerUnit = ah / (1.1 * Math.max(1e-300, Math.max(...flat) - Math.min(...flat)));
+    const near = (i, j, k) => values[j].length === values[i].length && values[i][k].every((x, c) => Math.abs(x - values[j][k][c]) * pxPerUnit <= 2.5);
+    const overdrawn = i => values[i].filter((_, k) => !values.some((__, j) => j > i && near(i, j, k))).length <= 0.05 * values[i].length;
+    const missing = p.perColour.map((n, i) => (n >= 20 || overdrawn(i) ? null : i)).filter(i => i !== null);
+    check(missing.length === 0, `the ${name} plot shows every run's colour or overdraws it with a run on the same curve (pixels per legend colour: ${p.perColour.join(', ')}; at least 20 each; missing runs: ${missing.join(', ') || 'none'})`);
   }
 
   // The recording link downloads a Rerun file.
