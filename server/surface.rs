@@ -554,19 +554,17 @@ pub fn route_b(
         let chosen = front::balanced(&fr).map(|p| p.k.clone()).unwrap_or_else(|| vec![0.0; dim]);
         let (f, s) = s_of_k(plant, &f0, &nb, &chosen);
         let value = objective(plant, &s, RouteBObjective::ObserverRate, beta, rho);
-        let form = regular_form(plant, &s, beta, None)?;
-        let mut surface = finish(plant, "output", s, f, form, fc_tolerance);
-        surface.route_b = Some(RouteBReport {
-            objective: objective_kind,
-            k: DMatrix::from_column_slice(m, r, &chosen),
-            objective_value: value * rho,
-            evaluations: search.evaluations,
-            free_parameters: dim,
-            fixed_spectrum: dim == 0,
-            k_box: search.k_box,
-            on_box: on_box(&chosen, search.k_box),
-        });
-        return Ok(surface);
+        return route_b_surface(
+            plant,
+            (f, s),
+            &chosen,
+            objective_kind,
+            value * rho,
+            search.evaluations,
+            search.k_box,
+            beta,
+            fc_tolerance,
+        );
     }
     {
         let (_, s) = s_of_k(plant, &f0, &nb, &best_k);
@@ -608,18 +606,36 @@ pub fn route_b(
             }
         }
     }
-    let (f, s) = s_of_k(plant, &f0, &nb, &best_k);
+    let fs = s_of_k(plant, &f0, &nb, &best_k);
+    route_b_surface(plant, fs, &best_k, objective_kind, best_val * rho, evaluations, k_box, beta, fc_tolerance)
+}
+
+/// The surface of Route B's chosen K (F and S given), re-evaluated on the fine grid, with its
+/// report.
+#[allow(clippy::too_many_arguments)]
+fn route_b_surface(
+    plant: &Plant,
+    (f, s): (DMatrix<f64>, DMatrix<f64>),
+    k: &[f64],
+    objective: RouteBObjective,
+    objective_value: f64,
+    evaluations: usize,
+    k_box: f64,
+    beta: f64,
+    fc_tolerance: f64,
+) -> Result<Surface, SurfaceError> {
+    let (m, dim) = (plant.m(), k.len());
     let form = regular_form(plant, &s, beta, None)?;
     let mut surface = finish(plant, "output", s, f, form, fc_tolerance);
     surface.route_b = Some(RouteBReport {
-        objective: objective_kind,
-        k: DMatrix::from_column_slice(m, r, &best_k),
-        objective_value: best_val * rho,
+        objective,
+        k: DMatrix::from_column_slice(m, dim / m.max(1), k),
+        objective_value,
         evaluations,
         free_parameters: dim,
         fixed_spectrum: dim == 0,
         k_box,
-        on_box: on_box(&best_k, k_box),
+        on_box: on_box(k, k_box),
     });
     Ok(surface)
 }

@@ -23,7 +23,7 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-use super::{SurfaceError, b_full_rank, cb_full_rank, nelder_mead, on_box, regular_form_coarse};
+use super::{SurfaceError, b_full_rank, cb_full_rank, nelder_mead, on_box, rate_scale, regular_form_coarse};
 use crate::linalg::{eigenvalues, left_null_space, norm2, pinv};
 use crate::plant::Plant;
 
@@ -107,10 +107,7 @@ pub fn search(plant: &Plant, beta: f64, seed: u64, restarts: usize) -> Result<Se
     let (m, r) = (plant.m(), nb.ncols());
     let dim = m * r;
     let f0_norm = norm2(&f0).max(f64::MIN_POSITIVE);
-    let rho = {
-        let v = norm2(&plant.a).max(norm2(&plant.ad));
-        if v > 0.0 && v.is_finite() { v } else { 1.0 }
-    };
+    let rho = rate_scale(plant);
     let k_box = BOX_FACTOR * 2.0 * f0_norm;
     let eval = |k: &[f64]| -> Option<Point> {
         let kmat = DMatrix::from_column_slice(m, r, k);
