@@ -85,7 +85,7 @@ enum Command {
         /// CPU-heavy computations at once (default: the number of cores).
         #[arg(long)]
         cpu_slots: Option<usize>,
-        /// Entries of the response cache of /api/design, /api/lmi, /api/delay (default 256;
+        /// Entries of the response cache of /api/design, /api/surfaces, /api/lmi, /api/delay (default 256;
         /// 0 turns it off, e.g. to measure uncached speed).
         #[arg(long)]
         cache_entries: Option<usize>,

@@ -1,4 +1,4 @@
-//! A bounded in-memory cache of deterministic responses (`/api/design`, `/api/lmi`,
+//! A bounded in-memory cache of deterministic responses (`/api/design`, `/api/surfaces`, `/api/lmi`,
 //! `/api/delay`).
 //!
 //! **Key.** The route plus the *canonical* request: the body parsed as JSON and written back

@@ -103,7 +103,7 @@ pub struct Limits {
     pub max_finished_jobs: usize,
     /// Recording retention (count and bytes, oldest deleted first). Default 200 files, 2 GiB.
     pub recordings: RetentionLimits,
-    /// The response cache of `/api/design`, `/api/lmi` and `/api/delay` ([`cache`]).
+    /// The response cache of `/api/design`, `/api/surfaces`, `/api/lmi` and `/api/delay` ([`cache`]).
     /// Default 256 entries, 64 MiB; `entries: 0` turns it off.
     pub cache: CacheLimits,
 }

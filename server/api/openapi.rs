@@ -197,7 +197,7 @@ fn schemas() -> Value {
     m.insert("LmiResult".into(), json!({ "type": "object", "description": "One LMI criterion: solver outcome, margin t*, independent certificate check",
             "required": ["criterion", "status", "feasible", "decided", "certificate_agrees"],
             "properties": {
-                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "status": { "type": "string", "description": "solved, almost_solved, …, invalid_input" },
+                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "status": { "type": "string", "description": "solved, almost_solved, …, invalid_input" },
                 "feasible": { "type": ["boolean", "null"], "description": "true: certified; false: decided infeasible; null: undecided (a solve stopped by a limit, reduced accuracy, or a disagreeing check)" },
                 "decided": { "type": "boolean" },
                 "margin": { "type": ["number", "null"], "description": "t* of the equilibrated program: relative, the same in every unit system" },
@@ -208,7 +208,7 @@ fn schemas() -> Value {
                 "notes": { "type": "array", "items": { "type": "string" } }, "params": { "type": "object", "additionalProperties": { "type": "number" } } } }));
     m.insert("DelayBoundResult".into(), json!({ "type": "object", "description": "Largest delay a criterion certifies, by bisection",
             "required": ["criterion", "h_max", "certified", "result"], "properties": {
-            "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "h_max": num, "certified": { "type": "boolean" }, "hit_cap": { "type": "boolean" },
+            "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "h_max": num, "certified": { "type": "boolean" }, "hit_cap": { "type": "boolean" },
             "first_uncertified": opt_num,
             "certified_intervals": { "type": "array", "description": "every certified interval in [0, d_cap]; h_max means [0, h_max] only", "items": { "type": "array", "items": num, "minItems": 2, "maxItems": 2 } },
             "tol_secs": num, "d_cap": num, "tau_d": opt_num, "rate_unknown": { "type": "boolean" }, "solves": { "type": "integer" },
@@ -229,7 +229,7 @@ fn schemas() -> Value {
             "skipped": { "type": "integer", "description": "delays not solved: the exact map calls them unstable, so no sound criterion certifies them" },
             "result": { "$ref": "#/components/schemas/LmiResult" }, "notes": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("DelayChart".into(), json!({ "type": "object", "required": ["tau_d", "exact", "certified"], "properties": {
-            "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "tau_d": { "oneOf": [ num, { "const": "unknown" } ] }, "d_cap": num, "tol_secs": num,
+            "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "tau_d": { "oneOf": [ num, { "const": "unknown" } ] }, "d_cap": num, "tol_secs": num,
             "exact": { "type": "object", "required": ["applies"], "properties": {
                 "applies": { "type": "boolean" }, "reason": { "type": "string" },
                 "stable_intervals": { "type": "array", "items": { "type": "array", "items": { "type": ["number", "null"] }, "minItems": 2, "maxItems": 2 } },
@@ -284,7 +284,7 @@ fn schemas() -> Value {
             "notes": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("DesignReport".into(), json!({ "type": "object", "additionalProperties": true, "description": "The full design (see the README for every member)",
             "properties": {
-                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "name": { "type": "string" }, "dims": { "$ref": "#/components/schemas/Dims" },
+                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "name": { "type": "string" }, "dims": { "$ref": "#/components/schemas/Dims" },
                 "assumptions": { "type": "array", "items": { "$ref": "#/components/schemas/AssumptionCheck" } },
                 "case": { "type": "object" }, "surface": { "type": "object" }, "observer": { "type": "object" },
                 "gains": { "type": "object", "description": "k1…k4 with bounds_derived, bounds_paper and their difference" },
