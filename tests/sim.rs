@@ -799,3 +799,37 @@ fn the_examples_default_runs_are_inside_the_theory() {
         assert_eq!(out.theory_note, None, "{name}");
     }
 }
+
+/// Transient metrics against closed forms, open loop (u = 0), h = 10⁻³:
+/// - A = diag(−1, −2), x(0) = [1, 1]: ‖x(t)‖² = e^{−2t} + e^{−4t} falls monotonically, so
+///   peak_ratio = 1; ‖x‖ ≤ 0.02‖x(0)‖ ⇔ y² + y ≤ 8·10⁻⁴ with y = e^{−2t}, i.e. from
+///   t* = −ln((√(1 + 3.2·10⁻³) − 1)/2)/2 on; the first step point after it is the settling time;
+/// - A = [−1 5; 0 −1], x(0) = [0, 1]: x = (5t e^{−t}, e^{−t}), ‖x‖ = √(1 + 25t²) e^{−t} peaks
+///   where 25t² − 25t + 1 = 0, t = (25 + √525)/50, at √(1 + 25t²) e^{−t} ≈ 1.8773;
+/// - peak_u = 0 without a controller.
+#[test]
+fn transient_metrics_match_closed_forms() {
+    let req = |a: Value, x0: Value| {
+        json!({
+            "plant": {"A": a, "Ad": [[0, 0], [0, 0]], "B": [[0], [1]], "C": [[1, 0], [0, 1]], "delay": {"max": 0.1}},
+            "simulation": {"horizon": 6.0, "step": 1e-3, "controller": "none", "history": {"x0": x0}, "record_runs": 0}
+        })
+    };
+    let h = 1e-3;
+    let diag = run(req(json!([[-1, 0], [0, -2]]), json!([1, 1])));
+    let m = &diag.batch.runs[0].metrics;
+    assert_eq!(m.peak_ratio, Some(1.0));
+    let t_star = -(((1.0f64 + 3.2e-3).sqrt() - 1.0) / 2.0).ln() / 2.0;
+    let ts = m.settling_time.expect("settled");
+    assert!(ts >= t_star && ts < t_star + h * (1.0 + 1e-9), "settling {ts} vs t* = {t_star}");
+    assert_eq!(m.peak_u, 0.0);
+
+    let shear = run(req(json!([[-1, 5], [0, -1]]), json!([0, 1])));
+    let m = &shear.batch.runs[0].metrics;
+    let tp = (25.0 + 525f64.sqrt()) / 50.0;
+    let peak = (1.0 + 25.0 * tp * tp).sqrt() * (-tp).exp();
+    let got = m.peak_ratio.expect("x(0) ≠ 0");
+    assert!((got - peak).abs() <= 1e-6 * peak, "peak ratio {got} vs {peak}");
+    let summary = &shear.batch.summary.metrics;
+    assert_eq!(summary["peak_ratio"].max, got);
+}

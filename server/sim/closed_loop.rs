@@ -1148,6 +1148,9 @@ fn run_one_sized<D: Dims>(
 
     let (mut next_json, mut next_rec) = (0u64, 0u64);
     let bound2 = spec.divergence_bound * spec.divergence_bound;
+    // ‖x‖² at the current step point: computed once per step, by the divergence test below,
+    // and observed at the next step point.
+    let mut x2 = norm2(&s[..n]);
     for k in 0..=steps {
         let t = k as f64 * h;
         last_t = t;
@@ -1178,7 +1181,7 @@ fn run_one_sized<D: Dims>(
         if k == 0 {
             acc.start(lp.last_sigma_norm, lp.last_switch_gain, en, eta);
         }
-        acc.observe(t, lp.last_sigma_norm, &lp.u[..m], e2, ed2, z2, zd2, eta);
+        acc.observe(t, lp.last_sigma_norm, &lp.u[..m], x2, e2, ed2, z2, zd2, eta);
 
         let last = k == steps;
         let json_now = next_json == 0 || last;
@@ -1221,7 +1224,8 @@ fn run_one_sized<D: Dims>(
         energy += h * stages.u2;
 
         // ‖x‖ > divergence_bound: the square root only when ‖x‖² is not safely inside.
-        let inside = norm2(&s[..n]) <= bound2 * (1.0 - 1e-15) || norm(&s[..n]) <= spec.divergence_bound;
+        x2 = norm2(&s[..n]);
+        let inside = x2 <= bound2 * (1.0 - 1e-15) || norm(&s[..n]) <= spec.divergence_bound;
         if !s[..nd + 1].iter().all(|v| v.is_finite()) || !inside {
             diverged_at = Some((k + 1) as f64 * h);
             last_t = (k + 1) as f64 * h;

@@ -13,6 +13,9 @@
 //! | `razumikhin.max_zd_over_z` | max ‖z(t − d)‖/‖z(t)‖, z = W^g x, same threshold | ε |
 //! | `max_z_norm` | max ‖z(t)‖ | γ |
 //! | `final_x_norm` | ‖x(T)‖ (at the stop time if diverged) | — |
+//! | `peak_ratio` | max ‖x(t)‖ / ‖x(0)‖ (`null` when x(0) = 0) | 1 for a monotone transient |
+//! | `settling_time` | first t after which ‖x‖ ≤ 2 % of ‖x(0)‖ at every remaining step point (`null` if not settled at the end, or x(0) = 0) | — |
+//! | `peak_u` | max ‖u(t)‖ over the step points | actuator limits |
 //! | `control_energy` | ∫₀ᵀ ‖u‖² dt, RK4 stage quadrature | — |
 //! | `chattering_index` | Σ_k ‖u(t_{k+1}) − u(t_k)‖ / T: total variation of u per second | — |
 //! | `max_uncertainty_norm` | max ‖Σ(t)‖ over every RK4 stage | ≤ 1 (Assumption 3) |
@@ -72,6 +75,12 @@ pub struct RunMetrics {
     pub gamma: f64,
     /// ‖x(T)‖.
     pub final_x_norm: f64,
+    /// max ‖x‖ / ‖x(0)‖.
+    pub peak_ratio: Option<f64>,
+    /// 2 % settling time of ‖x‖ (relative to ‖x(0)‖).
+    pub settling_time: Option<f64>,
+    /// max ‖u‖.
+    pub peak_u: f64,
     /// ∫‖u‖² dt.
     pub control_energy: f64,
     /// Total variation of u per second.
@@ -125,6 +134,10 @@ pub struct MetricsAcc {
     prev_u: Vec<f64>,
     tv_u: f64,
     have_prev: bool,
+    x0_2: f64,
+    max_x2: f64,
+    settled_since: Option<f64>,
+    max_u2: f64,
 }
 
 impl MetricsAcc {
@@ -158,6 +171,10 @@ impl MetricsAcc {
             prev_u: vec![0.0; m],
             tv_u: 0.0,
             have_prev: false,
+            x0_2: 0.0,
+            max_x2: 0.0,
+            settled_since: None,
+            max_u2: 0.0,
         }
     }
 
@@ -170,11 +187,37 @@ impl MetricsAcc {
             self.user_band.unwrap_or_else(|| (4.0 * self.h_eff * k0).max(2.0 * self.delta).max(1e-6 * sigma0.max(1.0)));
     }
 
-    /// Observe step point t: ‖σ‖, u, and the squared norms ‖e‖², ‖e_d‖², ‖z‖², ‖z_d‖²,
-    /// η (ratios are tracked squared; square roots are taken once, in [`Self::finish`]).
+    /// Observe step point t: ‖σ‖, u, and the squared norms ‖x‖², ‖e‖², ‖e_d‖², ‖z‖², ‖z_d‖²,
+    /// η (ratios are tracked squared; square roots are taken once, in [`Self::finish`]). The
+    /// first call is t = 0 (it fixes ‖x(0)‖).
     #[allow(clippy::too_many_arguments)]
     #[inline]
-    pub fn observe(&mut self, t: f64, sigma_norm: f64, u: &[f64], e2: f64, ed2: f64, z2: f64, zd2: f64, eta: f64) {
+    pub fn observe(
+        &mut self,
+        t: f64,
+        sigma_norm: f64,
+        u: &[f64],
+        x2: f64,
+        e2: f64,
+        ed2: f64,
+        z2: f64,
+        zd2: f64,
+        eta: f64,
+    ) {
+        if t == 0.0 {
+            self.x0_2 = x2;
+        }
+        self.max_x2 = self.max_x2.max(x2);
+        // ‖x‖ ≤ 0.02‖x(0)‖, squared: 4e-4.
+        if x2 <= 4e-4 * self.x0_2 {
+            if self.settled_since.is_none() {
+                self.settled_since = Some(t);
+            }
+        } else {
+            self.settled_since = None;
+        }
+        let u2: f64 = u.iter().map(|v| v * v).sum();
+        self.max_u2 = self.max_u2.max(u2);
         if self.has_design {
             if sigma_norm <= self.band {
                 if self.inside_since.is_none() {
@@ -260,6 +303,9 @@ impl MetricsAcc {
             max_z_norm: d.then_some(self.max_z.sqrt()),
             gamma: self.gamma,
             final_x_norm,
+            peak_ratio: (self.x0_2 > 0.0).then(|| (self.max_x2 / self.x0_2).sqrt()),
+            settling_time: if self.x0_2 > 0.0 && !diverged { self.settled_since } else { None },
+            peak_u: self.max_u2.sqrt(),
             control_energy: energy,
             chattering_index: if t_end > 0.0 { self.tv_u / t_end } else { 0.0 },
             max_uncertainty_norm: max_unc,
@@ -328,7 +374,7 @@ impl Summary {
         let within = (!with_bound.is_empty())
             .then(|| with_bound.iter().filter(|b| **b).count() as f64 / with_bound.len() as f64);
         type Get = fn(&RunMetrics) -> Option<f64>;
-        let fields: [(&'static str, Get); 14] = [
+        let fields: [(&'static str, Get); 17] = [
             ("reaching_time", |m| m.reaching_time),
             ("reaching_time_bound", |m| m.reaching_time_bound),
             ("band", |m| Some(m.band)),
@@ -337,6 +383,9 @@ impl Summary {
             ("razumikhin.max_zd_over_z", |m| m.razumikhin.max_zd_over_z),
             ("max_z_norm", |m| m.max_z_norm),
             ("final_x_norm", |m| Some(m.final_x_norm)),
+            ("peak_ratio", |m| m.peak_ratio),
+            ("settling_time", |m| m.settling_time),
+            ("peak_u", |m| Some(m.peak_u)),
             ("control_energy", |m| Some(m.control_energy)),
             ("chattering_index", |m| Some(m.chattering_index)),
             ("max_uncertainty_norm", |m| Some(m.max_uncertainty_norm)),
