@@ -528,6 +528,14 @@ pub(crate) fn nelder_mead(
     (simplex[best].clone(), vals[best], evals)
 }
 
+/// Route B's family F = (CB)⁺ + K Nᵀ (SB = I for every K): ((CB)⁺, N) with N an orthonormal
+/// basis of the left null space of CB, after checking that B and CB have full column rank.
+pub(crate) fn output_family(plant: &Plant) -> Result<(DMatrix<f64>, DMatrix<f64>), SurfaceError> {
+    b_full_rank(plant)?;
+    let cb = cb_full_rank(plant)?;
+    Ok((pinv(&cb), left_null_space(&cb)))
+}
+
 /// Route B: output-constrained surface with K searched (SPEC §2).
 pub fn route_b(
     plant: &Plant,
@@ -537,10 +545,7 @@ pub fn route_b(
     beta: f64,
     fc_tolerance: f64,
 ) -> Result<Surface, SurfaceError> {
-    b_full_rank(plant)?;
-    let cb = cb_full_rank(plant)?;
-    let f0 = pinv(&cb);
-    let nb = left_null_space(&cb);
+    let (f0, nb) = output_family(plant)?;
     let (m, r) = (plant.m(), nb.ncols());
     let dim = m * r;
     let mut evaluations = 0;

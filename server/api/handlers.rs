@@ -297,33 +297,35 @@ pub(super) async fn check(
 }
 
 // ---------------------------------------------------------------------------------------
-// POST /api/surfaces
+// POST /api/surfaces and POST /api/design: a design request in, a cached computation out.
+
+/// Answer a design request with `compute` (from the cache when it holds the same request).
+async fn design_request<T: Serialize + Send + 'static>(
+    state: AppState,
+    dto: DesignRequestDto,
+    key: String,
+    compute: fn(&DesignRequest) -> Result<T, crate::design::DesignError>,
+) -> Result<Response, ApiError> {
+    if let Some(hit) = state.cache().get(&key) {
+        return Ok(Json(hit).into_response());
+    }
+    let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
+    let out = on_cpu(&state, move || compute(&req)).await??;
+    cache_and_respond(&state, key, &out)
+}
 
 pub(super) async fn surfaces(
     State(state): State<AppState>,
     Keyed(dto, key): Keyed<DesignRequestDto>,
 ) -> Result<Response, ApiError> {
-    if let Some(hit) = state.cache().get(&key) {
-        return Ok(Json(hit).into_response());
-    }
-    let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
-    let set = on_cpu(&state, move || crate::surfaces::surfaces(&req)).await??;
-    cache_and_respond(&state, key, &set)
+    design_request(state, dto, key, crate::surfaces::surfaces).await
 }
-
-// ---------------------------------------------------------------------------------------
-// POST /api/design
 
 pub(super) async fn design(
     State(state): State<AppState>,
     Keyed(dto, key): Keyed<DesignRequestDto>,
 ) -> Result<Response, ApiError> {
-    if let Some(hit) = state.cache().get(&key) {
-        return Ok(Json(hit).into_response());
-    }
-    let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
-    let report = on_cpu(&state, move || crate::design::design(&req)).await??;
-    cache_and_respond(&state, key, &report)
+    design_request(state, dto, key, crate::design::design).await
 }
 
 // ---------------------------------------------------------------------------------------

@@ -23,8 +23,8 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-use super::{SurfaceError, b_full_rank, cb_full_rank, nelder_mead, on_box, rate_scale, regular_form_coarse};
-use crate::linalg::{eigenvalues, left_null_space, norm2, pinv};
+use super::{SurfaceError, nelder_mead, on_box, output_family, rate_scale, regular_form_coarse};
+use crate::linalg::{eigenvalues, norm2};
 use crate::plant::Plant;
 
 /// Scalarisation weights w of the sweep (see the module doc).
@@ -100,10 +100,7 @@ pub fn non_dominated(v: &[(f64, f64, f64)]) -> Vec<usize> {
 
 /// The search of the module doc. `seed` and `restarts` are Route B's.
 pub fn search(plant: &Plant, beta: f64, seed: u64, restarts: usize) -> Result<Search, SurfaceError> {
-    b_full_rank(plant)?;
-    let cb = cb_full_rank(plant)?;
-    let f0 = pinv(&cb);
-    let nb = left_null_space(&cb);
+    let (f0, nb) = output_family(plant)?;
     let (m, r) = (plant.m(), nb.ncols());
     let dim = m * r;
     let f0_norm = norm2(&f0).max(f64::MIN_POSITIVE);
