@@ -107,18 +107,11 @@ pub struct SurfaceSet {
 
 /// The default choice (module doc): an index into `c`.
 pub fn choose(c: &[Candidate]) -> Option<usize> {
-    let damped: Vec<usize> =
-        (0..c.len()).filter(|&i| c[i].valid && c[i].min_damping >= 0.5 && c[i].observer_rate.is_some()).collect();
-    let best = damped.iter().filter_map(|&i| c[i].observer_rate).fold(f64::INFINITY, f64::min);
-    if best.is_finite() {
-        // Rates are negative: within 10 % of the best means rate ≤ 0.9·best.
-        return damped
-            .iter()
-            .copied()
-            .filter(|&i| c[i].observer_rate.is_some_and(|r| r <= 0.9 * best))
-            .min_by(|&a, &b| c[a].f_norm.total_cmp(&c[b].f_norm));
-    }
-    (0..c.len()).filter(|&i| c[i].valid).max_by(|&a, &b| c[a].min_damping.total_cmp(&c[b].min_damping))
+    let items: Vec<front::Choice> = c
+        .iter()
+        .map(|x| front::Choice { rate: x.observer_rate, damping: x.min_damping, f: x.f_norm, eligible: x.valid })
+        .collect();
+    front::rule(&items)
 }
 
 /// The Pareto set of output surfaces for `req`'s plant and constants (module doc). Only the
@@ -164,16 +157,15 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
                         .max_by(|a, b| a.h_max.total_cmp(&b.h_max))
                 })
                 .map(|c| (c.h_max, c.hit_cap));
-            let form = &d.surface.form;
             Ok(Candidate {
                 f: d.surface.f.clone(),
                 s: d.surface.s.clone(),
                 k: kmat,
                 eig_j: d.surface.eig_j.clone(),
-                observer_rate: form.candidates.iter().filter_map(|c| c.rate).reduce(f64::min),
-                lambda_max: crate::bounds::lambda_max(&form.j),
-                k_transient: form.transient.as_ref().map(|t| t.k),
-                min_damping: min_damping(&form.j),
+                observer_rate: d.observer.rate,
+                lambda_max: d.observer.lambda_max,
+                k_transient: d.observer.k,
+                min_damping: min_damping(&d.surface.form.j),
                 f_norm: norm2(&d.surface.f),
                 gain_max: g.k1.max(g.k2).max(g.k3).max(g.k4),
                 certified_delay: robust.map(|r| r.0),

@@ -179,18 +179,45 @@ pub fn front(s: &Search) -> Vec<&Point> {
     f
 }
 
-/// The default choice of the module doc among `front`.
-pub fn balanced<'a>(front: &[&'a Point]) -> Option<&'a Point> {
-    let stable: Vec<&Point> = front.iter().copied().filter(|p| p.rate < 0.0).collect();
-    let damped: Vec<&Point> = stable.iter().copied().filter(|p| p.damping >= 0.5).collect();
-    let best = damped.iter().map(|p| p.rate).fold(f64::INFINITY, f64::min);
+/// One entry the default rule weighs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Choice {
+    /// Observer rate (any consistent unit; `None`: no finite rate).
+    pub rate: Option<f64>,
+    /// min over eig J of −Re λ/|λ|.
+    pub damping: f64,
+    /// ‖F‖ (any consistent unit).
+    pub f: f64,
+    /// Whether the entry may be chosen at all (e.g. only valid designs).
+    pub eligible: bool,
+}
+
+/// The rule of the module doc, shared by Route B's `balanced` objective and
+/// [`crate::surfaces::choose`]: among eligible entries with a negative rate and damping ≥ 0.5,
+/// the smallest ‖F‖ whose rate is within 10 % of their best; without one, the eligible entry
+/// with a negative rate and the best damping. An index into `items`.
+pub fn rule(items: &[Choice]) -> Option<usize> {
+    let stable: Vec<usize> =
+        (0..items.len()).filter(|&i| items[i].eligible && items[i].rate.is_some_and(|r| r < 0.0)).collect();
+    let rate = |i: usize| items[i].rate.unwrap_or(f64::INFINITY);
+    let damped: Vec<usize> = stable.iter().copied().filter(|&i| items[i].damping >= 0.5).collect();
+    let best = damped.iter().map(|&i| rate(i)).fold(f64::INFINITY, f64::min);
     if best.is_finite() {
-        return damped.into_iter().filter(|p| p.rate <= 0.9 * best).min_by(|a, b| a.f_rel.total_cmp(&b.f_rel));
+        // Rates are negative: within 10 % of the best means rate ≤ 0.9·best.
+        return damped
+            .into_iter()
+            .filter(|&i| rate(i) <= 0.9 * best)
+            .min_by(|&a, &b| items[a].f.total_cmp(&items[b].f));
     }
-    if let Some(p) = stable.into_iter().max_by(|a, b| a.damping.total_cmp(&b.damping)) {
-        return Some(p);
-    }
-    front.iter().copied().min_by(|a, b| a.rate.total_cmp(&b.rate))
+    stable.into_iter().max_by(|&a, &b| items[a].damping.total_cmp(&items[b].damping))
+}
+
+/// The default choice of the module doc among `front`: [`rule`], and without any point of
+/// negative rate the smallest rate.
+pub fn balanced<'a>(front: &[&'a Point]) -> Option<&'a Point> {
+    let items: Vec<Choice> =
+        front.iter().map(|p| Choice { rate: Some(p.rate), damping: p.damping, f: p.f_rel, eligible: true }).collect();
+    rule(&items).map(|i| front[i]).or_else(|| front.iter().copied().min_by(|a, b| a.rate.total_cmp(&b.rate)))
 }
 
 #[cfg(test)]
