@@ -14,7 +14,9 @@
 use std::io::BufReader;
 
 use ftsmc_studio::record::{rrd_bytes, write_rrd};
-use ftsmc_studio::sim::{BatchProgress, SimError, SimulateRequest, SimulateRequestDto, SimulationOutcome, simulate};
+use ftsmc_studio::sim::{
+    Assumption, BatchProgress, RunResult, SimError, SimulateRequest, SimulateRequestDto, SimulationOutcome, simulate,
+};
 use nalgebra::{DMatrix, DVector};
 use serde_json::{Value, json};
 
@@ -178,6 +180,12 @@ fn sampled_initial_function_and_exponential_solution() {
     assert!((x[1] - (-3.0f64).exp()).abs() < 1e-8);
 }
 
+/// The run breaks no assumption but (possibly) the listed ones, and has no batch-wide reason.
+fn covered_except(r: &RunResult, allowed: &[Assumption]) -> bool {
+    r.assumption_violations.iter().all(|v| allowed.contains(&v.assumption))
+        && r.outside_theory_reasons.len() == r.assumption_violations.len()
+}
+
 fn example(name: &str) -> Value {
     let path = format!("{}/examples/{name}.json", env!("CARGO_MANIFEST_DIR"));
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
@@ -253,7 +261,9 @@ fn observer_error_stays_below_eta_when_the_lemma_applies() {
     v["constants"]["e0"] = json!(wg_norm * 0.3 * 3f64.sqrt() * 1.001);
     let o = run(v);
     for r in &o.batch.runs {
-        assert!(!r.outside_theory, "{:?}", r.outside_theory_reasons);
+        // ‖e(0)‖ ≤ e0 and β hold; ‖z_d‖ ≤ ε‖z‖ does not on these runs (ε = 1.5), which the
+        // lemma's bound on e does not use.
+        assert!(covered_except(r, &[Assumption::Epsilon]), "{:?}", r.outside_theory_reasons);
         let q = r.metrics.max_e_over_eta.expect("η");
         assert!(q <= 1.0, "run {}: max ‖e‖/η = {q}", r.index);
     }
@@ -277,7 +287,7 @@ fn lemma5_case2_observer_error_stays_below_eta() {
     let o = run(v);
     let c = o.design.as_ref().expect("design").constants;
     for r in &o.batch.runs {
-        assert!(!r.outside_theory, "{:?}", r.outside_theory_reasons);
+        assert!(covered_except(r, &[Assumption::Epsilon, Assumption::Gamma]), "{:?}", r.outside_theory_reasons);
         let m = &r.metrics;
         let q = m.max_e_over_eta.expect("η");
         println!(
@@ -765,18 +775,32 @@ fn e0_required_covers_every_run_and_the_note_says_so() {
     assert!(note.starts_with(&format!("{late} of {} runs start with", out.batch.runs.len())), "{note}");
     assert!(note.contains(&format!("{worst:.4}")), "{note}");
 
-    // constants.e0 just above the requirement: every run is covered, no note.
+    assert_eq!(out.batch.summary.assumption_violations.e0, late);
+    for r in &out.batch.runs {
+        let v = r.assumption_violations.iter().find(|v| v.assumption == Assumption::E0);
+        let e0n = r.metrics.e0_norm.expect("observer");
+        match v {
+            Some(v) => assert!(v.first_t == 0.0 && v.observed == e0n && v.assumed == e0 && e0n > e0),
+            None => assert!(e0n <= e0),
+        }
+    }
+
+    // constants.e0 just above the requirement: no run starts outside the theory, and the note
+    // (if any: ε is not met on this example) says nothing about e0.
     v["constants"]["e0"] = json!(worst * 1.001);
     let covered = run(v);
-    assert_eq!(covered.batch.summary.outside_theory, 0, "{:?}", covered.theory_note);
-    assert_eq!(covered.theory_note, None);
+    assert_eq!(covered.batch.summary.assumption_violations.e0, 0, "{:?}", covered.theory_note);
+    assert!(covered.theory_note.as_deref().is_none_or(|n| !n.contains("e0")), "{:?}", covered.theory_note);
 }
 
 /// The shipped examples' default runs (examples/*.json with the FTSMC controller) start and
 /// stay inside the theory: ‖e(0)‖ ≤ e0 (η(0) = k·e0 bounds the initial observer error),
-/// ‖e‖ ≤ η throughout, ‖z‖ ≤ γ, and no run is marked outside the theory.
+/// ‖e‖ ≤ η throughout and ‖z‖ ≤ γ. A Razumikhin constant (β, ε) a preset cannot meet is not
+/// hidden: the example's row in the README says "β = … is not met" / "ε = … is not met", and
+/// the page's note names it.
 #[test]
 fn the_examples_default_runs_are_inside_the_theory() {
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).expect("README");
     for name in ["matched", "mismatched"] {
         let v = example(name);
         let c = &v["constants"];
@@ -784,6 +808,10 @@ fn the_examples_default_runs_are_inside_the_theory() {
         let out = run(v);
         assert!(out.design.as_ref().is_some_and(|d| d.valid), "{name}: the design is not valid");
         assert!(!out.batch.runs.is_empty());
+        let row = readme
+            .lines()
+            .find(|l| l.starts_with(&format!("| `examples/{name}.json`")))
+            .unwrap_or_else(|| panic!("no README row for {name}"));
         for r in &out.batch.runs {
             let m = &r.metrics;
             assert!(m.e0_norm.expect("observer") <= e0, "{name} run {}: ‖e(0)‖ = {:?} > e0 = {e0}", r.index, m.e0_norm);
@@ -794,9 +822,82 @@ fn the_examples_default_runs_are_inside_the_theory() {
                 r.index,
                 m.max_z_norm
             );
-            assert!(!r.outside_theory, "{name} run {}: {:?}", r.index, r.outside_theory_reasons);
+            assert!(
+                covered_except(r, &[Assumption::Beta, Assumption::Epsilon]),
+                "{name} run {}: {:?}",
+                r.index,
+                r.outside_theory_reasons
+            );
+            for a in &r.assumption_violations {
+                let said = format!("{} = {} is not met", a.assumption.symbol(), a.assumed);
+                assert!(
+                    row.contains(&said),
+                    "{name}: run {} breaks {:?}; the README row must say \"{said}\"",
+                    r.index,
+                    a
+                );
+            }
         }
-        assert_eq!(out.theory_note, None, "{name}");
+        let note = out.theory_note.unwrap_or_default();
+        for a in out.batch.runs.iter().flat_map(|r| &r.assumption_violations) {
+            assert!(note.contains(a.assumption.inequality()), "{name}: the note must name {:?}: {note}", a.assumption);
+        }
+    }
+}
+
+/// The Razumikhin ratio and its first crossing, recomputed from the run's own trajectory: with
+/// every step point in the trace (stride 1) and d a whole number of steps, ‖z(t − d)‖/‖z(t)‖
+/// with z = W^g x is read off the trace (for t < d the history is the constant x0, so
+/// z(t − d) = z(0)); its maximum over the points the metric counts (‖z(t)‖ above 1e-9 of the
+/// running maximum) is the reported `observed`, and the first point past ε is `first_t`. With
+/// γ below ‖z(0)‖ the Case 2 example breaks ‖z‖ ≤ γ at t = 0; Case 1 does not assume it (its
+/// gains and η never use γ), so the matched example reports no γ violation.
+#[test]
+fn assumption_violations_match_the_trajectory() {
+    for (name, case2) in [("matched", false), ("mismatched", true)] {
+        let mut v = example(name);
+        let sim = &mut v["simulation"];
+        let (h, d): (f64, f64) = (0.001, 0.5);
+        sim["horizon"] = json!(2.0);
+        sim["step"] = json!(h);
+        sim["max_trace_points"] = json!(100_000);
+        sim["record_runs"] = json!(0);
+        sim["scenarios"] = json!([{"uncertainty": "none", "disturbance": "none", "seed": 1}]);
+        v["constants"]["gamma"] = json!(1.0);
+        let out = run(v);
+        let design = out.design.as_ref().expect("design");
+        let r = &out.batch.runs[0];
+        assert_eq!(r.traces.stride, 1);
+        let wg = &design.surface.form.wg;
+        let z: Vec<f64> =
+            (0..r.traces.t.len()).map(|k| (wg * DVector::from_column_slice(r.traces.x.row(k))).norm()).collect();
+        let lag = (d / h).round() as usize;
+        let (mut max_z, mut max_ratio, mut first): (f64, f64, Option<f64>) = (0.0, 0.0, None);
+        let eps = design.constants.epsilon;
+        for k in 0..z.len() {
+            max_z = max_z.max(z[k]);
+            let zd = if k >= lag { z[k - lag] } else { z[0] };
+            if z[k] > 1e-9 * max_z && z[k] > 0.0 {
+                max_ratio = max_ratio.max(zd / z[k]);
+                if first.is_none() && max_ratio > eps * (1.0 + 1e-9) {
+                    first = Some(r.traces.t[k]);
+                }
+            }
+        }
+        let ve = r.assumption_violations.iter().find(|v| v.assumption == Assumption::Epsilon).expect("ε broken");
+        assert!((ve.observed - max_ratio).abs() <= 1e-9 * max_ratio, "{name}: {} vs {max_ratio}", ve.observed);
+        assert_eq!(Some(ve.first_t), first, "{name}");
+        assert_eq!(ve.assumed, eps);
+        let vg = r.assumption_violations.iter().find(|v| v.assumption == Assumption::Gamma);
+        if case2 {
+            let vg = vg.expect("γ broken");
+            assert_eq!(vg.first_t, 0.0);
+            assert!((vg.observed - max_z).abs() <= 1e-9 * max_z && z[0] > 1.0, "{name}: {} vs {max_z}", vg.observed);
+        } else {
+            assert!(vg.is_none(), "{name}: Case 1 does not assume ‖z‖ ≤ γ");
+        }
+        assert!(r.outside_theory);
+        assert_eq!(out.batch.summary.assumption_violations.epsilon, 1);
     }
 }
 

@@ -701,6 +701,9 @@ function renderPlots(runs) {
   $('#sec-plots').hidden = false;
 }
 
+// The proofs' assumptions as the API names them (sim::metrics::Assumption).
+const ASSUMPTION_SYMBOL = { e0: 'e0', beta: 'β', epsilon: 'ε', gamma: 'γ' };
+
 function renderMetrics(runs, summary) {
   const cols = [
     ['run', r => r.index],
@@ -719,6 +722,7 @@ function renderMetrics(runs, summary) {
     ['chattering', r => r.metrics?.chattering_index],
     ['diverged', r => (r.diverged ? `at ${fmt(r.diverged_at)} s` : false)],
     ['outside theory', r => r.outside_theory],
+    ['assumptions broken', r => (r.assumption_violations || []).map(v => `${ASSUMPTION_SYMBOL[v.assumption] || v.assumption}: ${fmt(v.observed, 3)} > ${fmt(v.assumed, 3)} at t = ${fmt(v.first_t, 3)} s`).join('; ') || 'none'],
   ];
   const thead = $('#metrics-table thead');
   thead.replaceChildren(el('tr', {}, ...cols.map(([h]) => el('th', {}, h))));
@@ -731,7 +735,8 @@ function renderMetrics(runs, summary) {
   if (summary) {
     $('#summary').textContent = `${summary.runs} runs; reached the band: ${fmt(100 * summary.reached_fraction, 3)} %` +
       (summary.reached_within_bound_fraction !== null && summary.reached_within_bound_fraction !== undefined ? `; within ‖σ(0)‖/α: ${fmt(100 * summary.reached_within_bound_fraction, 3)} %` : '') +
-      `; diverged: ${summary.diverged}; outside theory: ${summary.outside_theory}`;
+      `; diverged: ${summary.diverged}; outside theory: ${summary.outside_theory}` +
+      (summary.assumption_violations ? ' (' + Object.entries(summary.assumption_violations).filter(([, c]) => c > 0).map(([a, c]) => `${ASSUMPTION_SYMBOL[a] || a} broken in ${c}`).join(', ') + ')' : '').replace(' ()', '');
   }
   $('#sec-metrics').hidden = false;
 }

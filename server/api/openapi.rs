@@ -316,9 +316,32 @@ fn schemas() -> Value {
     m.insert("SimulationResult".into(), json!({ "type": "object", "additionalProperties": true, "properties": {
             "theory_note": { "type": ["string", "null"], "description": "one sentence when any run is outside the theory, and why (null when every run is covered)" },
             "design": { "$ref": "#/components/schemas/DesignReport" },
-            "batch": { "type": "object", "description": "runs [{scenario, metrics, final_state, diverged, traces {t, x, sigma, u, e_norm, eta}}] and summary" },
+            "runs": { "type": "array", "items": { "$ref": "#/components/schemas/Run" } },
+            "summary": { "$ref": "#/components/schemas/SimulationSummary" },
+            "settings": { "type": "object", "additionalProperties": true },
+            "warnings": { "type": "array", "items": { "type": "string" } },
             "recording": { "type": "string", "description": "Download URL /api/recordings/{id}" },
             "recording_id": { "type": "string" } } }));
+    m.insert("AssumptionViolation".into(), json!({ "type": "object", "required": ["assumption", "assumed", "observed", "first_t"],
+            "description": "A run breaking one of the proofs' assumptions: e0 (‖e(0)‖ ≤ e0), beta (‖e(t − d)‖ ≤ β‖e(t)‖), epsilon (‖z(t − d)‖ ≤ ε‖z(t)‖), gamma (‖z‖ ≤ γ, Case 2)",
+            "properties": { "assumption": { "enum": ["beta", "epsilon", "gamma", "e0"] }, "assumed": num, "observed": num,
+                "first_t": { "type": "number", "description": "first step point past the assumed value (s)" } } }));
+    m.insert("Run".into(), json!({ "type": "object", "additionalProperties": true,
+            "required": ["index", "scenario", "metrics", "final_state", "diverged", "outside_theory", "outside_theory_reasons", "assumption_violations", "traces"],
+            "properties": { "index": { "type": "integer" }, "scenario": { "type": "object", "additionalProperties": true },
+                "metrics": { "type": "object", "additionalProperties": true }, "final_state": { "type": "object", "additionalProperties": true },
+                "diverged": { "type": "boolean" }, "diverged_at": { "type": ["number", "null"] }, "outside_theory": { "type": "boolean" },
+                "outside_theory_reasons": { "type": "array", "items": { "type": "string" } },
+                "assumption_violations": { "type": "array", "items": { "$ref": "#/components/schemas/AssumptionViolation" } },
+                "traces": { "type": "object", "description": "{stride, t, x, sigma, u, e_norm, eta}", "additionalProperties": true } } }));
+    m.insert("SimulationSummary".into(), json!({ "type": "object", "additionalProperties": true,
+            "required": ["runs", "diverged", "outside_theory", "reached_fraction", "metrics", "assumption_violations"],
+            "properties": { "runs": { "type": "integer" }, "diverged": { "type": "integer" }, "outside_theory": { "type": "integer" },
+                "reached_fraction": num, "reached_within_bound_fraction": { "type": ["number", "null"] },
+                "metrics": { "type": "object", "additionalProperties": { "type": "object", "properties": { "min": num, "median": num, "max": num, "count": { "type": "integer" } } } },
+                "e0_required": { "type": ["number", "null"] },
+                "assumption_violations": { "type": "object", "required": ["e0", "beta", "epsilon", "gamma"], "description": "runs breaking each assumption",
+                    "properties": { "e0": { "type": "integer" }, "beta": { "type": "integer" }, "epsilon": { "type": "integer" }, "gamma": { "type": "integer" } } } } }));
     m.insert("JobCreated".into(), json!({ "type": "object", "properties": { "id": { "type": "string" }, "state": { "type": "string" },
             "total_runs": { "type": "integer" }, "status_url": { "type": "string" }, "events_url": { "type": "string" } } }));
     m.insert("JobStatus".into(), json!({ "type": "object", "required": ["id", "state", "done_runs", "total_runs", "progress"], "properties": {

@@ -30,11 +30,12 @@ use serde::Serialize;
 
 use super::history::{FixedLag, History, InitialFunction};
 use super::integrator::{Rhs, Rk4, Stage};
-use super::metrics::{MetricsAcc, RunMetrics};
+use super::metrics::{AssumptionViolation, MetricsAcc, RunMetrics};
 use super::request::{ControllerKind, SimulationSpec};
 use super::scenario::{DelayProfile, DisturbanceKind, DisturbanceReal, Scenario, UncertaintyKind, UncertaintyReal};
 use crate::bounds::EtaDynamics;
 use crate::design::ControllerDesign;
+use crate::gains::Case;
 use crate::plant::Plant;
 use crate::request::Constants;
 
@@ -332,6 +333,8 @@ pub struct Model {
     pub gains: Option<LoopGains>,
     /// η dynamics (with a design whose k is finite).
     pub eta: Option<EtaDynamics>,
+    /// The design's case (γ is an assumption of Case 2 only).
+    pub case: Option<Case>,
     delta: f64,
     hold_steps: Option<u64>,
     k_xi: f64,
@@ -427,6 +430,7 @@ impl Model {
             active: spec.controller == ControllerKind::Ftsmc && design.is_some(),
             gains,
             eta,
+            case: design.map(|cd| cd.case),
             delta: spec.delta,
             hold_steps: spec.hold_steps,
             k_xi: plant.k_xi,
@@ -583,8 +587,11 @@ pub struct RunResult {
     pub diverged_at: Option<f64>,
     /// The run is not covered by the theory (reasons listed).
     pub outside_theory: bool,
-    /// Why.
+    /// Why: the batch's reasons (an invalid design run anyway, η ≡ 0), then one sentence per
+    /// entry of `assumption_violations`.
     pub outside_theory_reasons: Vec<String>,
+    /// The proofs' assumptions this run broke, with the observed values ([`super::metrics`]).
+    pub assumption_violations: Vec<AssumptionViolation>,
     /// Decimated traces.
     pub traces: Traces,
 }
@@ -1243,18 +1250,9 @@ fn run_one_sized<D: Dims>(
         lp.extrapolated,
         diverged_at.is_some(),
     );
+    let assumption_violations = acc.violations(mo.constants.e0);
     let mut reasons: Vec<String> = batch_reasons.to_vec();
-    if mo.active {
-        if let (Some(e0n), Some(_)) = (metrics.e0_norm, mo.eta) {
-            if e0n > mo.constants.e0 * (1.0 + 1e-12) {
-                reasons.push(format!(
-                    "{} = {e0n:.4e} exceeds constants.e0 = {}: η(0) = k·e0 does not bound the initial observer error",
-                    super::E0_REASON_PREFIX,
-                    mo.constants.e0
-                ));
-            }
-        }
-    }
+    reasons.extend(assumption_violations.iter().map(AssumptionViolation::reason));
     let outside = !reasons.is_empty();
     let result = RunResult {
         index: plan.index,
@@ -1271,6 +1269,7 @@ fn run_one_sized<D: Dims>(
         diverged_at,
         outside_theory: outside,
         outside_theory_reasons: reasons,
+        assumption_violations,
         traces,
     };
     (result, rec)

@@ -27,6 +27,22 @@
 //! The summary gives min / median / max / count of each numeric metric over the runs that
 //! have it, the fraction of runs that reached the band at all and within the bound, and the
 //! numbers of diverged and outside-theory runs.
+//!
+//! ## The proofs' assumptions, checked per run
+//!
+//! Lemmas 4/5 and Theorems 1/2 assume, along the whole trajectory (SPEC §4, §5):
+//!
+//! | assumption | where the proof uses it | checked when |
+//! |---|---|---|
+//! | `e0`: ‖e(0)‖ ≤ e0 | η(0) = k·e0 bounds the initial observer error (18)/(27) | the loop has η |
+//! | `beta`: ‖e(t − d)‖ ≤ β‖e(t)‖ | the observer rate λ = λmax + kβ‖Jd‖ (Lemmas 4/5) | the loop has η |
+//! | `epsilon`: ‖z(t − d)‖ ≤ ε‖z(t)‖ | k2 of (23)/(33) (ε1, ε2) | the controller is on |
+//! | `gamma`: ‖z(t)‖ ≤ γ | η2's forcing kγ(…) of (27) | Case 2 with η |
+//!
+//! A run breaking one of them gets an [`AssumptionViolation`] (assumed value, observed value —
+//! the maximum of the ratio as defined in the table above — and the first step point at which
+//! the assumed value was exceeded) and is marked `outside_theory`: the bound ‖e‖ ≤ η may still
+//! hold (`max_e_over_eta` says whether it did), but the proof no longer covers the run.
 
 use std::collections::BTreeMap;
 
@@ -34,6 +50,99 @@ use serde::Serialize;
 
 use super::closed_loop::{Model, RunResult};
 use super::request::SimulationSpec;
+use crate::gains::Case;
+
+/// One of the proofs' assumptions on a trajectory (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Assumption {
+    /// ‖e_d‖ ≤ β‖e‖.
+    Beta,
+    /// ‖z_d‖ ≤ ε‖z‖.
+    Epsilon,
+    /// ‖z‖ ≤ γ.
+    Gamma,
+    /// ‖e(0)‖ ≤ e0.
+    E0,
+}
+
+impl Assumption {
+    /// The inequality, as the page and the notes print it.
+    pub fn inequality(self) -> &'static str {
+        match self {
+            Assumption::Beta => "‖e(t − d)‖ ≤ β‖e(t)‖",
+            Assumption::Epsilon => "‖z(t − d)‖ ≤ ε‖z(t)‖",
+            Assumption::Gamma => "‖z(t)‖ ≤ γ",
+            Assumption::E0 => "‖e(0)‖ ≤ e0",
+        }
+    }
+
+    /// The constant's field in the request.
+    pub fn constant(self) -> &'static str {
+        match self {
+            Assumption::Beta => "constants.beta",
+            Assumption::Epsilon => "constants.epsilon",
+            Assumption::Gamma => "constants.gamma",
+            Assumption::E0 => "constants.e0",
+        }
+    }
+
+    /// The constant's symbol.
+    pub fn symbol(self) -> &'static str {
+        match self {
+            Assumption::Beta => "β",
+            Assumption::Epsilon => "ε",
+            Assumption::Gamma => "γ",
+            Assumption::E0 => "e0",
+        }
+    }
+
+    /// What raising the constant costs, or what else helps.
+    pub fn remedy(self) -> &'static str {
+        match self {
+            Assumption::Beta => "the observer rate λ = λmax + kβ‖Jd‖ must stay < 0",
+            Assumption::Epsilon => "k2 grows with ε",
+            Assumption::Gamma => "η2's forcing grows with γ; or start closer to the origin",
+            Assumption::E0 => "or give simulation.observer_guess closer to the initial state",
+        }
+    }
+}
+
+/// A run that breaks one of the proofs' assumptions (module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AssumptionViolation {
+    /// Which.
+    pub assumption: Assumption,
+    /// The constant the design assumed (β, ε, γ or e0).
+    pub assumed: f64,
+    /// The largest value observed in the run (max ratio, max ‖z‖, or ‖e(0)‖).
+    pub observed: f64,
+    /// The first step point at which `observed` went past `assumed` (s).
+    pub first_t: f64,
+}
+
+impl AssumptionViolation {
+    /// The sentence for `outside_theory_reasons`.
+    pub fn reason(&self) -> String {
+        let what = match self.assumption {
+            Assumption::Beta => "max ‖e(t − d)‖/‖e(t)‖",
+            Assumption::Epsilon => "max ‖z(t − d)‖/‖z(t)‖",
+            Assumption::Gamma => "max ‖z(t)‖",
+            Assumption::E0 => "‖e(0)‖",
+        };
+        format!(
+            "{what} = {:.4} exceeds {} = {} (first at t = {} s): the proof assumes {}",
+            self.observed,
+            self.assumption.constant(),
+            self.assumed,
+            self.first_t,
+            self.assumption.inequality()
+        )
+    }
+}
+
+/// Relative slack before a value counts as past its assumed bound (rounding, not physics).
+const VIOLATION_SLACK: f64 = 1e-12;
 
 /// Razumikhin-type ratios observed along the run (SPEC §4).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -131,6 +240,14 @@ pub struct MetricsAcc {
     max_zd_over_z: f64,
     max_e: f64,
     max_z: f64,
+    /// Which assumptions the run is checked against (module doc).
+    check_eta: bool,
+    check_epsilon: bool,
+    check_gamma: bool,
+    /// First step points past β², ε², γ² (squared like the maxima).
+    beta_first_t: Option<f64>,
+    epsilon_first_t: Option<f64>,
+    gamma_first_t: Option<f64>,
     prev_u: Vec<f64>,
     tv_u: f64,
     have_prev: bool,
@@ -168,6 +285,12 @@ impl MetricsAcc {
             max_zd_over_z: 0.0,
             max_e: 0.0,
             max_z: 0.0,
+            check_eta: model.active && model.has_design && model.eta.is_some(),
+            check_epsilon: model.active && model.has_design,
+            check_gamma: model.active && model.eta.is_some() && model.case == Some(Case::Mismatched),
+            beta_first_t: None,
+            epsilon_first_t: None,
+            gamma_first_t: None,
             prev_u: vec![0.0; m],
             tv_u: 0.0,
             have_prev: false,
@@ -236,13 +359,18 @@ impl MetricsAcc {
                 }
             }
             self.max_e = self.max_e.max(e2);
-            self.max_z = self.max_z.max(z2);
+            if z2 > self.max_z {
+                self.max_z = z2;
+                first_past(&mut self.gamma_first_t, z2, self.gamma, t);
+            }
             // Ratios only where the denominator is not negligible (1e-9 relative, squared).
             if e2 > 1e-18 * self.max_e && e2 > 0.0 && may_raise(ed2, e2, self.max_ed_over_e) {
                 self.max_ed_over_e = self.max_ed_over_e.max(ed2 / e2);
+                first_past(&mut self.beta_first_t, self.max_ed_over_e, self.beta, t);
             }
             if z2 > 1e-18 * self.max_z && z2 > 0.0 && may_raise(zd2, z2, self.max_zd_over_z) {
                 self.max_zd_over_z = self.max_zd_over_z.max(zd2 / z2);
+                first_past(&mut self.epsilon_first_t, self.max_zd_over_z, self.epsilon, t);
             }
         }
         if self.have_prev {
@@ -315,6 +443,38 @@ impl MetricsAcc {
             extrapolated_delay_lookups: extrapolated,
         }
     }
+
+    /// The assumptions the run broke (module doc), in the order e0, β, ε, γ; `e0` is the
+    /// design's constants.e0.
+    pub fn violations(&self, e0: f64) -> Vec<AssumptionViolation> {
+        let mut out = Vec::new();
+        let mut push = |assumption, assumed: f64, observed: f64, first_t: Option<f64>| {
+            if let Some(first_t) = first_t {
+                out.push(AssumptionViolation { assumption, assumed, observed, first_t });
+            }
+        };
+        if self.check_eta {
+            let past = self.e0 > e0 * (1.0 + VIOLATION_SLACK);
+            push(Assumption::E0, e0, self.e0, past.then_some(0.0));
+            push(Assumption::Beta, self.beta, self.max_ed_over_e.sqrt(), self.beta_first_t);
+        }
+        if self.check_epsilon {
+            push(Assumption::Epsilon, self.epsilon, self.max_zd_over_z.sqrt(), self.epsilon_first_t);
+        }
+        if self.check_gamma {
+            push(Assumption::Gamma, self.gamma, self.max_z.sqrt(), self.gamma_first_t);
+        }
+        out
+    }
+}
+
+/// Record t as the first point past `bound` when the squared maximum `max2` first exceeds
+/// bound² (with [`VIOLATION_SLACK`]).
+#[inline]
+fn first_past(first: &mut Option<f64>, max2: f64, bound: f64, t: f64) {
+    if first.is_none() && max2 > bound * bound * (1.0 + VIOLATION_SLACK) {
+        *first = Some(t);
+    }
 }
 
 /// min / median / max of one metric over the runs that have it.
@@ -344,6 +504,39 @@ impl Stats {
     }
 }
 
+/// How many runs broke each assumption (a run may count under several).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct ViolationCounts {
+    /// ‖e(0)‖ > e0.
+    pub e0: usize,
+    /// ‖e_d‖/‖e‖ > β somewhere.
+    pub beta: usize,
+    /// ‖z_d‖/‖z‖ > ε somewhere.
+    pub epsilon: usize,
+    /// ‖z‖ > γ somewhere.
+    pub gamma: usize,
+}
+
+impl ViolationCounts {
+    /// Count over `runs`.
+    pub fn of(runs: &[RunResult]) -> Self {
+        let mut c = Self::default();
+        for v in runs.iter().flat_map(|r| &r.assumption_violations) {
+            *c.get_mut(v.assumption) += 1;
+        }
+        c
+    }
+
+    fn get_mut(&mut self, a: Assumption) -> &mut usize {
+        match a {
+            Assumption::E0 => &mut self.e0,
+            Assumption::Beta => &mut self.beta,
+            Assumption::Epsilon => &mut self.epsilon,
+            Assumption::Gamma => &mut self.gamma,
+        }
+    }
+}
+
 /// The summary across the runs of a batch.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
@@ -362,6 +555,8 @@ pub struct Summary {
     /// The smallest constants.e0 that covers every run's ‖e(0)‖ = ‖W^g(φ̂(0) − φ(0))‖ (the
     /// largest of them; `null` without an observer). Lemmas 4/5 need ‖e(0)‖ ≤ e0.
     pub e0_required: Option<f64>,
+    /// Runs breaking each of the proofs' assumptions (module doc).
+    pub assumption_violations: ViolationCounts,
 }
 
 impl Summary {
@@ -407,6 +602,7 @@ impl Summary {
             reached_within_bound_fraction: within,
             metrics,
             e0_required: runs.iter().filter_map(|r| r.metrics.e0_norm).reduce(f64::max),
+            assumption_violations: ViolationCounts::of(runs),
         }
     }
 }

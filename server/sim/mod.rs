@@ -46,7 +46,7 @@ use crate::request::{DesignRequest, DesignRequestDto, RequestError};
 
 pub use batch::BatchResult;
 pub use closed_loop::{RecordedRun, RunResult};
-pub use metrics::{RunMetrics, Summary};
+pub use metrics::{Assumption, AssumptionViolation, RunMetrics, Summary, ViolationCounts};
 pub use request::{ControllerKind, SimulationDto, SimulationSpec};
 pub use scenario::{DelayProfile, DisturbanceKind, UncertaintyKind};
 
@@ -269,8 +269,7 @@ impl Prepared {
         let s = &self.spec;
         let mut warnings = self.warnings.clone();
         warnings.extend(self.batch_reasons.iter().cloned());
-        let e0 = self.design.as_ref().map(|d| d.constants.e0);
-        let theory_note = theory_note(&batch, e0);
+        let theory_note = theory_note(&batch);
         SimulationOutcome {
             design: self.design.clone(),
             settings: SimSettings {
@@ -298,37 +297,65 @@ impl Prepared {
     }
 }
 
-/// How a run's outside-theory reason for ‖e(0)‖ > e0 begins.
-pub(crate) const E0_REASON_PREFIX: &str = "‖e(0)‖";
-
 /// The verdict area's sentence about runs the proofs do not cover (SPEC §8; issue "Designs an
-/// engineer would deploy"): how many start with ‖e(0)‖ > e0 — Lemma 4/5's η(0) = k·e0 then
-/// does not bound the observer error, whatever the plot shows — with the e0 that would cover
-/// them and whether ‖e‖ ≤ η held anyway; then how many are outside for other reasons.
-pub fn theory_note(batch: &BatchResult, e0: Option<f64>) -> Option<String> {
+/// engineer would deploy"). First the runs that start with ‖e(0)‖ > e0 — Lemma 4/5's
+/// η(0) = k·e0 then does not bound the observer error — with the e0 that would cover them;
+/// then, per other assumption (β, ε, γ), how many runs break it, the worst observed value and
+/// when it was first passed; then the honest reading (whether ‖e‖ ≤ η held in those runs
+/// anyway, and that the proof no longer covers them) and what to change; last, runs outside for
+/// a batch-wide reason (an invalid design run anyway, η ≡ 0).
+pub fn theory_note(batch: &BatchResult) -> Option<String> {
     let runs = &batch.runs;
-    let is_e0 = |why: &String| why.starts_with(E0_REASON_PREFIX);
-    let late: Vec<&RunResult> = runs.iter().filter(|r| r.outside_theory_reasons.iter().any(is_e0)).collect();
-    let others: Vec<&RunResult> =
-        runs.iter().filter(|r| r.outside_theory && r.outside_theory_reasons.iter().any(|w| !is_e0(w))).collect();
+    let n = runs.len();
     let mut parts = Vec::new();
-    if let (Some(e0), Some(worst)) = (e0, late.iter().filter_map(|r| r.metrics.e0_norm).reduce(f64::max)) {
-        let held = match late.iter().filter_map(|r| r.metrics.max_e_over_eta).reduce(f64::max) {
-            Some(q) if q <= 1.0 => format!("‖e‖ ≤ η held anyway, max ‖e‖/η = {q:.3}"),
-            Some(q) => format!("and ‖e‖ ≤ η failed, max ‖e‖/η = {q:.3}"),
+    let mut remedies = Vec::new();
+    for a in [Assumption::E0, Assumption::Beta, Assumption::Epsilon, Assumption::Gamma] {
+        let hits: Vec<&AssumptionViolation> =
+            runs.iter().flat_map(|r| &r.assumption_violations).filter(|v| v.assumption == a).collect();
+        let Some(worst) = hits.iter().map(|v| v.observed).reduce(f64::max) else { continue };
+        let assumed = hits[0].assumed;
+        let first_t = hits.iter().map(|v| v.first_t).fold(f64::INFINITY, f64::min);
+        parts.push(match a {
+            Assumption::E0 => {
+                format!("{} of {n} runs start with ‖e(0)‖ up to {worst:.4} > e0 = {assumed}", hits.len())
+            }
+            Assumption::Gamma => format!(
+                "{} of {n} runs leave ‖z‖ ≤ γ: max ‖z‖ = {worst:.4} > γ = {assumed} (first at t = {first_t} s)",
+                hits.len()
+            ),
+            _ => format!(
+                "{} of {n} runs break {}: the ratio reaches {worst:.4} > {} = {assumed} (first at t = {first_t} s)",
+                hits.len(),
+                a.inequality(),
+                a.symbol()
+            ),
+        });
+        remedies.push(format!("raise {} to at least {worst:.4} ({})", a.constant(), a.remedy()));
+    }
+    let mut out = Vec::new();
+    if !parts.is_empty() {
+        let broken: Vec<&RunResult> = runs.iter().filter(|r| !r.assumption_violations.is_empty()).collect();
+        let held = match broken.iter().filter_map(|r| r.metrics.max_e_over_eta).reduce(f64::max) {
+            Some(q) if q <= 1.0 => format!("‖e‖ ≤ η held in them anyway, max ‖e‖/η = {q:.3}"),
+            Some(q) => format!("and ‖e‖ ≤ η failed in them, max ‖e‖/η = {q:.3}"),
             None => "‖e‖/η was not measured".into(),
         };
-        parts.push(format!(
-            "{} of {} runs start with ‖e(0)‖ up to {worst:.4} > e0 = {e0}, so the proof does not cover them ({held}): raise constants.e0 to at least {worst:.4} or give simulation.observer_guess closer to the initial state",
-            late.len(),
-            runs.len()
+        out.push(format!(
+            "{}, so the proof does not cover them ({held}): {}",
+            parts.join("; "),
+            remedies.join(", or ")
         ));
     }
+    let others: Vec<&RunResult> = runs
+        .iter()
+        .filter(|r| r.outside_theory && r.outside_theory_reasons.len() > r.assumption_violations.len())
+        .collect();
     if let Some(first) = others.first() {
-        let reason = first.outside_theory_reasons.iter().find(|w| !is_e0(w)).cloned().unwrap_or_default();
-        parts.push(format!("{} of {} runs are outside the theory: {reason}", others.len(), runs.len()));
+        // The batch-wide reasons come first in every run's list.
+        let reason = first.outside_theory_reasons.first().cloned().unwrap_or_default();
+        out.push(format!("{} of {n} runs are outside the theory: {reason}", others.len()));
     }
-    (!parts.is_empty()).then(|| parts.join("; ") + ".")
+    (!out.is_empty()).then(|| out.join("; ") + ".")
 }
 
 /// Design, then run the batch (SPEC §8). `progress` is called after every finished run.

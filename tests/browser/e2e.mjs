@@ -528,8 +528,20 @@ try {
   check(compared === runs.length * Object.keys(metricColumns).length, `all ${compared} metric cells equal the API's values to the digits shown`);
   const summary = await page.textContent('#summary');
   const s = result.summary;
-  const sm = /^(\d+) runs; reached the band: (\S+) %(?:; within ‖σ\(0\)‖\/α: (\S+) %)?; diverged: (\d+); outside theory: (\d+)$/.exec(summary);
+  const sm = /^(\d+) runs; reached the band: (\S+) %(?:; within ‖σ\(0\)‖\/α: (\S+) %)?; diverged: (\d+); outside theory: (\d+)(?: \((.*)\))?$/.exec(summary);
   check(sm && Number(sm[1]) === s.runs && Number(sm[4]) === s.diverged && Number(sm[5]) === s.outside_theory, `the summary "${summary}" counts runs, diverged and outside-theory as the API does`);
+  // Per assumption, the runs breaking it (only the non-zero counts are listed).
+  const symbol = { e0: 'e0', beta: 'β', epsilon: 'ε', gamma: 'γ' };
+  const listed = Object.fromEntries((sm[6] || '').split(', ').filter(Boolean).map(part => { const m = /^(\S+) broken in (\d+)$/.exec(part); return m ? [m[1], Number(m[2])] : [part, NaN]; }));
+  for (const [a, c] of Object.entries(s.assumption_violations)) {
+    check((listed[symbol[a]] ?? 0) === c, `the summary lists ${c} run(s) breaking ${a} ("${summary}")`);
+  }
+  // Each run's row names the assumptions it broke, with the observed and assumed values.
+  runs.forEach((r, i) => {
+    const cell = cells[i][headers.indexOf('assumptions broken')];
+    if (r.assumption_violations.length === 0) check(cell === 'none', `run ${r.index} breaks no assumption: "${cell}"`);
+    for (const v of r.assumption_violations) check(cell.includes(`${symbol[v.assumption]}: `), `run ${r.index}'s row names ${v.assumption}: "${cell}"`);
+  });
   checkShown(sm[2], 100 * s.reached_fraction, 3, 'summary: reached the band (%)');
   // Runs outside the theory are stated in the verdict area, in the API's words.
   const note = await page.$eval('#verdict', v => v.querySelector('#theory-note')?.textContent ?? null);
