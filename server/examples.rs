@@ -27,6 +27,11 @@ pub const EXAMPLES: &[Example] = &[
         json: include_str!("../examples/mismatched.json"),
     },
     Example {
+        id: "tradeoff",
+        title: "Trade-off: two free surface parameters, a Pareto set with a real choice",
+        json: include_str!("../examples/tradeoff.json"),
+    },
+    Example {
         id: "route_a_unrealizable",
         title: "Route A spectrum {-2, -3} not realizable from the output",
         json: include_str!("../examples/route_a_unrealizable.json"),

@@ -137,7 +137,7 @@ async fn examples_are_valid_simulate_requests() {
     assert_eq!(list.len(), ftsmc_studio::examples::EXAMPLES.len());
     assert!(!list.is_empty(), "the studio should start with examples preloaded");
     let ids: Vec<&str> = list.iter().map(|e| e["id"].as_str().unwrap()).collect();
-    assert_eq!(ids, ["matched", "mismatched", "route_a_unrealizable", "infeasible"]);
+    assert_eq!(ids, ["matched", "mismatched", "tradeoff", "route_a_unrealizable", "infeasible"]);
     for e in list {
         let id = e["id"].as_str().unwrap();
         assert!(!e["title"].as_str().unwrap().is_empty(), "{id}");
@@ -160,6 +160,10 @@ async fn examples_are_valid_simulate_requests() {
             "mismatched" => {
                 assert_eq!(d["valid"], true, "{id}: {reasons:?}");
                 assert_eq!(d["case"]["case"], "mismatched");
+            }
+            "tradeoff" => {
+                assert_eq!(d["valid"], true, "{id}: {reasons:?}");
+                assert_eq!(d["surface"]["route_b"]["free_parameters"], 2);
             }
             "route_a_unrealizable" => {
                 assert_eq!(d["valid"], false, "{id}");

@@ -480,3 +480,51 @@ fn the_surface_set_is_a_checked_pareto_front() {
     let chosen = &c[set.chosen.expect("a valid, damped candidate")];
     assert!(chosen.min_damping >= 0.5 && chosen.valid && !chosen.on_box);
 }
+
+/// A front derived by hand (one free parameter, p = m + 1): the triple integrator
+/// x1' = x2, x2' = x3, x3' = u with y = (x1, 2x2 + x3) and no delayed term. C B = [0; 1], so
+/// (CB)⁺ = [0 1], N = [1; 0] and Route B's family is F = [K 1], S = F C = [K 2 1]. On σ = 0,
+/// x3 = −K x1 − 2 x2, so the sliding motion is x1'' + 2 x1' + K x1 = 0: eig J = −1 ± √(1 − K).
+/// With Jd = 0 the observer rate is λmax: −1 + √(1 − K) for 0 < K ≤ 1 (damping 1), and −1 for
+/// K > 1 (damping 1/√K). ‖F‖ = √(K² + 1). So K > 1 is dominated by K = 1 (same rate, more
+/// damping, smaller ‖F‖), and the front is K ∈ (0, 1]: from (rate → 0⁻, ‖F‖ → 1) to
+/// (rate = −1, ‖F‖ = √2). The default rule (best damped rate −1, so rate ≤ −0.9) picks the
+/// smallest ‖F‖ with √(1 − K) ≤ 0.1, i.e. K ≥ 0.99.
+#[test]
+fn a_front_derived_by_hand_has_the_right_end_points() {
+    let req = request(json!({
+        "plant": {"A": "[0 1 0; 0 0 1; 0 0 0]", "Ad": "[0 0 0; 0 0 0; 0 0 0]", "B": "[0; 0; 1]",
+                  "C": "[1 0 0; 0 2 1]", "delay": {"max": 0.1}},
+        "surface": {"route": "output"}, "constants": {"beta": 1.2, "e0": 1.0}
+    }))
+    .expect("request");
+    let set = ftsmc_studio::surfaces::surfaces(&req).expect("set");
+    let c = &set.candidates;
+    assert!(c.len() >= 3, "{} candidates", c.len());
+    for x in c {
+        let k = x.f[(0, 0)];
+        assert!((x.f[(0, 1)] - 1.0).abs() < 1e-12 && k > 0.0, "F = {}", x.f);
+        let (rate, damping) = if k <= 1.0 { (-1.0 + (1.0 - k).sqrt(), 1.0) } else { (-1.0, 1.0 / k.sqrt()) };
+        let r = x.observer_rate.expect("a finite rate");
+        // Near the double root K = 1 the spectrum is sensitive to rounding (√ of O(ε)).
+        assert!((r - rate).abs() < 1e-6, "K = {k}: rate {r} vs −1 + √(1 − K) = {rate}");
+        assert!((x.min_damping - damping).abs() < 1e-6, "K = {k}: damping {} vs {damping}", x.min_damping);
+        assert!((x.f_norm - (k * k + 1.0).sqrt()).abs() < 1e-12, "K = {k}: ‖F‖ = {}", x.f_norm);
+        assert!(k <= 1.0 + 1e-3, "K = {k} > 1 is dominated by K = 1");
+        assert!(!x.on_box && x.valid, "K = {k}: {:?}", x.reasons);
+    }
+    let slow = c.iter().min_by(|a, b| a.f_norm.total_cmp(&b.f_norm)).expect("candidates");
+    let fast =
+        c.iter().min_by(|a, b| a.observer_rate.unwrap().total_cmp(&b.observer_rate.unwrap())).expect("candidates");
+    assert!(slow.f_norm - 1.0 < 1e-3 && slow.observer_rate.unwrap() > -0.05, "slow end: K = {}", slow.f[(0, 0)]);
+    assert!(
+        (fast.observer_rate.unwrap() + 1.0).abs() < 1e-3 && (fast.f_norm - 2f64.sqrt()).abs() < 1e-3,
+        "fast end: K = {}",
+        fast.f[(0, 0)]
+    );
+    let chosen = &c[set.chosen.expect("a chosen candidate")];
+    let k = chosen.f[(0, 0)];
+    assert!((0.99..=1.0 + 1e-3).contains(&k), "chosen K = {k}");
+    // No candidate with rate ≤ −0.9 has a smaller ‖F‖.
+    assert!(c.iter().all(|x| x.observer_rate.unwrap() > -0.9 || x.f_norm >= chosen.f_norm));
+}

@@ -801,7 +801,7 @@ fn e0_required_covers_every_run_and_the_note_says_so() {
 #[test]
 fn the_examples_default_runs_are_inside_the_theory() {
     let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).expect("README");
-    for name in ["matched", "mismatched"] {
+    for name in ["matched", "mismatched", "tradeoff"] {
         let v = example(name);
         let c = &v["constants"];
         let (e0, gamma) = (c["e0"].as_f64().expect("e0"), c["gamma"].as_f64().expect("gamma"));

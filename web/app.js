@@ -9,6 +9,8 @@ const form = $('#form');
 let examples = [];
 let base = {};          // the preset's request: members the form does not edit are kept
 let lastResult = null;  // the last result document (for the JSON download)
+let shownDesign = null; // {report, label} of the design on screen
+let pinnedDesign = null; // {report, label} kept for the side-by-side comparison
 let jsonUrl = null;
 
 const UNCERTAINTY = ['none', 'sinusoidal', 'random_constant', 'random_piecewise', 'adversarial'];
@@ -365,12 +367,17 @@ function renderPareto(set) {
   box.replaceChildren();
   const pts = set.candidates.map((c, i) => ({ c, i })).filter(p => p.c.observer_rate !== null && p.c.observer_rate !== undefined);
   const W = 560, H = 260, L = 62, R = 12, T = 12, B = 38;
-  const xs = pts.map(p => p.c.f_norm), ys = pts.map(p => p.c.observer_rate);
+  const xs = pts.map(p => p.c.f_norm);
+  // The rate axis spans the valid designs when there are two or more (an invalid surface with
+  // a positive rate would otherwise squash the front); points beyond it sit on the axis edge,
+  // drawn dashed, with their value in the hover text.
+  const valid = pts.filter(p => p.c.valid);
+  const ys = (valid.length >= 2 ? valid : pts).map(p => p.c.observer_rate);
   const pad = (lo, hi) => (hi > lo ? [lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo)] : [lo - 1, hi + 1]);
   const [x0, x1] = pad(Math.min(...xs), Math.max(...xs));
   const [y0, y1] = pad(Math.min(...ys), Math.max(...ys));
   const X = x => L + (x - x0) / (x1 - x0) * (W - L - R);
-  const Y = y => H - B - (y - y0) / (y1 - y0) * (H - T - B);
+  const Y = y => H - B - (Math.max(y0, Math.min(y1, y)) - y0) / (y1 - y0) * (H - T - B);
   box.append(svg('rect', { x: L, y: T, width: W - L - R, height: H - T - B, fill: 'none', stroke: '#98a2b3' }));
   for (const k of [0, 0.5, 1]) {
     const xv = x0 + k * (x1 - x0), yv = y0 + k * (y1 - y0);
@@ -386,7 +393,8 @@ function renderPareto(set) {
     const dot = svg('circle', {
       cx: X(c.f_norm), cy: Y(c.observer_rate), r: 6, class: 'pareto-point', 'data-index': i,
       fill: c.valid ? colour : 'white', stroke: colour, 'stroke-width': 2, style: 'cursor: pointer',
-    }, svg('title', {}, title));
+      ...(c.observer_rate > y1 || c.observer_rate < y0 ? { 'stroke-dasharray': '3 2', 'data-off-scale': 'true' } : {}),
+    }, svg('title', {}, title + (c.observer_rate > y1 || c.observer_rate < y0 ? '\n(off the rate axis: drawn at its edge)' : '')));
     dot.addEventListener('click', () => designWithSurface(c));
     box.append(dot);
     if (i === set.chosen) box.append(svg('circle', { cx: X(c.f_norm), cy: Y(c.observer_rate), r: 10, fill: 'none', stroke: '#101828', 'stroke-width': 1.5, class: 'pareto-chosen', 'pointer-events': 'none' }));
@@ -459,7 +467,8 @@ function followJob(created) {
 
 function resetResults() {
   $('#placeholder').hidden = true;
-  for (const s of ['#sec-assumptions', '#sec-gains', '#sec-lmi', '#sec-delay', '#sec-surface', '#sec-plots', '#sec-metrics', '#sec-warnings']) $(s).hidden = true;
+  for (const s of ['#sec-assumptions', '#sec-gains', '#sec-lmi', '#sec-delay', '#sec-surface', '#sec-plots', '#sec-metrics', '#sec-warnings', '#sec-compare']) $(s).hidden = true;
+  $('#compare-bar').hidden = true;
   $('#verdict').replaceChildren();
   $('#downloads').hidden = true;
 }
@@ -561,6 +570,91 @@ function renderDesign(report, dBar) {
   renderDelayCharts(report, dBar);
   renderSurface(report);
   renderWarnings(report.warnings);
+  shownDesign = { report, label: designLabel(report) };
+  $('#compare-bar').hidden = false;
+  renderCompare();
+}
+
+// ---------------------------------------------------------------------------------------
+// Two designs side by side: the pinned one (column A) and the one shown (column B).
+
+function designLabel(report) {
+  const s = report.surface || {};
+  return `${report.name ? report.name + ', ' : ''}route ${s.route}, F = ${matrixText(s.F)}`;
+}
+
+function minDamping(eig) {
+  return (eig || []).reduce((m, z) => { const r = Math.hypot(z.re, z.im); return Math.min(m, r > 0 ? -z.re / r : 0); }, 1);
+}
+
+const eigText = eig => (eig || []).map(z => (z.im === 0 ? fmt(z.re) : `${fmt(z.re)} ${z.im < 0 ? '−' : '+'} ${fmt(Math.abs(z.im))}i`)).join(', ');
+
+// The largest delay each criterion of the sliding-motion chart certifies ("≥" at the cap).
+function certifiedDelays(report) {
+  const out = {};
+  for (const c of report.sliding?.delay_chart?.certified || []) out[c.criterion] = c;
+  return out;
+}
+
+// Rows of the comparison: [label, value getter, 'low' | 'high' | null (which is better), text].
+function compareRows(a, b) {
+  const gains = k => r => r.gains?.[k];
+  const lmi = r => r?.feasible === true ? r.margin : null;
+  const rows = [
+    ['verdict', r => (r.valid ? 'valid' : r.verdict === 'undecided' ? 'undecided' : 'not valid'), null],
+    ['F', r => matrixText(r.surface?.F), null],
+    ['S', r => matrixText(r.surface?.S), null],
+    ['eig J', r => eigText(r.surface?.eig_J), null],
+    ['min damping of eig J', r => minDamping(r.surface?.eig_J), 'high'],
+    ['observer rate λ (1/s)', r => r.observer?.rate, 'low'],
+    ['transient constant k', r => r.observer?.k, 'low'],
+    ['k1', gains('k1'), 'low'], ['k2', gains('k2'), 'low'], ['k3', gains('k3'), 'low'], ['k4', gains('k4'), 'low'],
+    ['reaching time per unit ‖σ(0)‖ (s)', r => r.reaching_time_bound?.secs_per_unit_sigma, 'low'],
+    ['margin, observer LMI (17)', r => lmi(r.observer?.lmi), 'high'],
+    ['margin, sliding LMI (37)', r => lmi(r.sliding?.paper), 'high'],
+    ['margin, delay-independent LK', r => lmi(r.sliding?.lk_delay_independent), 'high'],
+  ];
+  const names = new Set([...Object.keys(certifiedDelays(a)), ...Object.keys(certifiedDelays(b))]);
+  for (const name of names) {
+    rows.push([`certified delay, ${CRITERION_NAMES[name] || name} (s)`, r => certifiedDelays(r)[name]?.h_max, 'high',
+      r => { const c = certifiedDelays(r)[name]; return c ? (c.hit_cap ? '≥ ' : '') + fmt(c.h_max) : '—'; }]);
+  }
+  return rows;
+}
+
+function renderCompare() {
+  const on = pinnedDesign !== null && shownDesign !== null && pinnedDesign !== shownDesign;
+  $('#btn-unpin').hidden = pinnedDesign === null;
+  $('#pin-info').textContent = pinnedDesign ? `pinned: ${pinnedDesign.label}` : '';
+  $('#sec-compare').hidden = !on;
+  if (!on) return;
+  const a = pinnedDesign.report, b = shownDesign.report;
+  $('#compare-a').textContent = 'pinned: ' + pinnedDesign.label;
+  $('#compare-b').textContent = 'shown: ' + shownDesign.label;
+  const tb = $('#compare-table tbody');
+  tb.replaceChildren();
+  for (const [label, get, better, text] of compareRows(a, b)) {
+    const va = get(a), vb = get(b);
+    const show = (r, v) => (text ? text(r) : fmt(v));
+    let mark = ['', ''];
+    if (better && typeof va === 'number' && typeof vb === 'number' && va !== vb) {
+      const aWins = better === 'low' ? va < vb : va > vb;
+      mark = aWins ? [' ◀', ''] : ['', ' ▶'];
+    }
+    tb.append(el('tr', { 'data-row': label }, el('th', {}, label),
+      el('td', { class: 'num compare-a' }, show(a, va) + mark[0]), el('td', { class: 'num compare-b' }, show(b, vb) + mark[1])));
+  }
+}
+
+function pinDesign() {
+  if (!shownDesign) return;
+  pinnedDesign = shownDesign;
+  renderCompare();
+}
+
+function unpinDesign() {
+  pinnedDesign = null;
+  renderCompare();
 }
 
 function renderWarnings(list) {
@@ -694,11 +788,37 @@ function renderPlots(runs) {
   plot($('#plot-x'), xs);
   plot($('#plot-u'), us);
   plot($('#plot-e'), es);
+  plot($('#plot-transient'), transientSeries(shown));
   const legend = $('#plots-legend');
   legend.replaceChildren();
   shown.forEach((run, i) => legend.append(el('span', { class: 'swatch', style: `background:${COLORS[i % COLORS.length]}` }), ` run ${run.index ?? i}: ${scenarioLabel(run)}  `));
   if (runs.length > shown.length) legend.append(`(first ${shown.length} of ${runs.length} runs shown)`);
   $('#sec-plots').hidden = false;
+}
+
+// The transient metrics drawn: ‖x(t)‖/‖x(0)‖ per run, the 2 % band, each run's settling time
+// (a dotted vertical line up to its peak ratio) and its peak ratio (a short dash at that height).
+function transientSeries(runs) {
+  const out = [];
+  let tEnd = 0;
+  runs.forEach((run, i) => {
+    const tr = run.traces || {};
+    const t = tr.t || [];
+    const rows = tr.x || [];
+    if (!t.length || !rows.length) return;
+    const norm = r => Math.hypot(...(Array.isArray(r) ? r : [r]));
+    const n0 = norm(rows[0]);
+    if (!(n0 > 0)) return;
+    const color = COLORS[i % COLORS.length];
+    out.push({ t, y: rows.map(r => norm(r) / n0), color });
+    tEnd = Math.max(tEnd, t[t.length - 1]);
+    const m = run.metrics || {};
+    const peak = m.peak_ratio;
+    if (Number.isFinite(m.settling_time)) out.push({ t: [m.settling_time, m.settling_time], y: [0, Number.isFinite(peak) ? peak : 1], color, dash: [2, 3], width: 1 });
+    if (Number.isFinite(peak)) out.push({ t: [0, 0.04 * t[t.length - 1]], y: [peak, peak], color, dash: [4, 2], width: 2 });
+  });
+  if (tEnd > 0) out.push({ t: [0, tEnd], y: [0.02, 0.02], color: '#98a2b3', dash: [6, 4], width: 1 });
+  return out;
 }
 
 // The proofs' assumptions as the API names them (sim::metrics::Assumption).
@@ -1087,6 +1207,8 @@ async function init() {
   $('#btn-design').addEventListener('click', doDesign);
   $('#btn-surfaces').addEventListener('click', doSurfaces);
   $('#btn-simulate').addEventListener('click', doSimulate);
+  $('#btn-pin').addEventListener('click', pinDesign);
+  $('#btn-unpin').addEventListener('click', unpinDesign);
   $('#delay-form').addEventListener('submit', doDelay);
   $('#delay-preset').addEventListener('change', () => {
     const p = DELAY_PRESETS[$('#delay-preset').value];

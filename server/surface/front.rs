@@ -33,6 +33,9 @@ pub const SWEEP: [f64; 7] = [0.0, 0.15, 0.3, 0.5, 0.7, 0.85, 1.0];
 /// The search box, in units of 2‖(CB)⁺‖.
 pub const BOX_FACTOR: f64 = 100.0;
 
+/// The objective of a K that is not a point (module doc of [`search`]'s penalties).
+const PENALTY: f64 = 1e6;
+
 /// Nelder–Mead evaluations per start.
 const EVALS_PER_START: usize = 150;
 
@@ -106,24 +109,27 @@ pub fn search(plant: &Plant, beta: f64, seed: u64, restarts: usize) -> Result<Se
     let f0_norm = norm2(&f0).max(f64::MIN_POSITIVE);
     let rho = rate_scale(plant);
     let k_box = BOX_FACTOR * 2.0 * f0_norm;
-    let eval = |k: &[f64]| -> Option<Point> {
+    // A K with J Hurwitz and a finite rate is a point; any other K gets a penalty ≥ 1e6 that
+    // still falls with λmax(J)/ρ (2e6 when S B is singular), so a simplex started where J is
+    // not Hurwitz slides towards where it is instead of stopping on a flat plateau.
+    let eval = |k: &[f64]| -> Result<Point, f64> {
         let kmat = DMatrix::from_column_slice(m, r, k);
         let f = &f0 + kmat * nb.transpose();
-        let form = regular_form_coarse(plant, &(&f * &plant.c), beta).ok()?;
+        let form = regular_form_coarse(plant, &(&f * &plant.c), beta).map_err(|_| 2.0 * PENALTY)?;
         let rate = form.candidates.iter().filter_map(|c| c.rate).fold(f64::INFINITY, f64::min);
+        let lmax = crate::bounds::lambda_max(&form.j) / rho;
         // Hurwitz by a margin relative to the plant's rate scale: a spectral abscissa within
         // 1e-9·ρ of 0 is rounding of a marginal J, in whatever units (the search must not
         // change with them).
-        (rate.is_finite() && crate::bounds::lambda_max(&form.j) < -1e-9 * rho).then(|| Point {
-            rate: rate / rho,
-            damping: min_damping(&form.j),
-            f_rel: norm2(&f) / f0_norm,
-            k: k.to_vec(),
-        })
+        if rate.is_finite() && lmax < -1e-9 {
+            Ok(Point { rate: rate / rho, damping: min_damping(&form.j), f_rel: norm2(&f) / f0_norm, k: k.to_vec() })
+        } else {
+            Err(PENALTY + lmax.max(-1.0))
+        }
     };
     let mut out = Search { points: Vec::new(), evaluations: 0, k_box, f0: f0.clone(), nb: nb.clone(), rho };
     if dim == 0 {
-        out.points.extend(eval(&[]));
+        out.points.extend(eval(&[]).ok());
         out.evaluations = 1;
         return Ok(out);
     }
@@ -148,15 +154,15 @@ pub fn search(plant: &Plant, beta: f64, seed: u64, restarts: usize) -> Result<Se
                 let mut f = |k: &[f64]| {
                     evals += 1;
                     if k.iter().any(|v| v.abs() > k_box) {
-                        return 1e6 + k.iter().map(|v| (v.abs() - k_box).max(0.0)).sum::<f64>() / k_box;
+                        return 3.0 * PENALTY + k.iter().map(|v| (v.abs() - k_box).max(0.0)).sum::<f64>() / k_box;
                     }
                     match eval(k) {
-                        Some(p) => {
+                        Ok(p) => {
                             let v = w * p.rate - (1.0 - w) * p.damping + 0.05 * p.f_rel.ln();
                             seen.push(p);
                             v
                         }
-                        None => 1e6,
+                        Err(penalty) => penalty,
                     }
                 };
                 nelder_mead(&mut f, &x0, 0.25 * scale, EVALS_PER_START);

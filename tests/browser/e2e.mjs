@@ -12,6 +12,8 @@
 //     displayed;
 //   - each plot (σ, x, u, ‖e‖/η) has its series drawn inside its axes, across the whole time
 //     axis, scaled to fill the plot area, with one distinct colour per run;
+//   - the transient plot draws ‖x‖/‖x(0)‖ per run with its settling and peak marks and the 2 % band;
+//   - each run's "assumptions broken" cell and the summary's per-assumption counts match the API;
 //   - the recording link downloads a .rrd that starts like a Rerun file;
 //   - the stand-alone delay analysis (classic plant, then Gu's plant) draws what
 //     `POST /api/delay` (fetched here with the same body) says: one row for the exact map and
@@ -22,6 +24,10 @@
 //   - the form column, the plots section and the classic delay chart look like the stored references
 //     (tests/browser/reference/*.png, grayscale thumbnails of 4 px cells) at a coarse
 //     tolerance; FTSMC_UPDATE_BROWSER_REFERENCE=1 rewrites them.
+//   - on the trade-off preset: the default design pinned; the Pareto scatter draws the set,
+//     rings the default, and clicking a point designs with exactly its F; the side-by-side
+//     table then shows both designs' gains, observer rates and spectra as the two responses
+//     say (the scatter's screenshot is docs/pareto.png when references are rewritten).
 // Saves a screenshot. Exit code 0 on success; every failure prints the reason.
 import { chromium } from 'playwright-core';
 import fs from 'node:fs';
@@ -577,6 +583,14 @@ try {
     check(missing.length === 0, `the ${name} plot shows every run's colour or overdraws it with a run on the same curve (pixels per legend colour: ${p.perColour.join(', ')}; at least 20 each; missing runs: ${missing.join(', ') || 'none'})`);
   }
 
+  // The transient metrics are drawn: per run ‖x‖/‖x(0)‖, a settling-time line (when it
+  // settled) and a peak-ratio dash, plus the 2 % band.
+  const tp = await page.$eval('#plot-transient', c => ({ series: Number(c.dataset.series), points: Number(c.dataset.points) }));
+  const drawn = runs.slice(0, shown);
+  const wantSeries = drawn.reduce((n, r) => n + 1 + (r.metrics.settling_time !== null ? 1 : 0) + (r.metrics.peak_ratio !== null ? 1 : 0), 0) + 1;
+  const wantPoints = drawn.reduce((n, r) => n + r.traces.t.length, 0);
+  check(tp.series === wantSeries && tp.points >= wantPoints, `the transient plot draws ${tp.series} series (want ${wantSeries}: ‖x‖/‖x(0)‖, settling and peak marks per run, the 2 % band) over ${tp.points} points (≥ ${wantPoints})`);
+
   // The recording link downloads a Rerun file.
   const href = await page.getAttribute('#download-rrd', 'href');
   check(/^\/api\/recordings\/[0-9a-f]{32}$/.test(href), `the recording link points at ${href}`);
@@ -630,6 +644,16 @@ try {
   }
   await lab.close();
 
+  // The trade-off example's default design, pinned for the side-by-side comparison below.
+  await page.selectOption('#preset', 'tradeoff');
+  const [pinResp] = await Promise.all([
+    page.waitForResponse(r => r.url().endsWith('/api/design') && r.request().method() === 'POST', { timeout: 120_000 }),
+    page.click('#btn-design'),
+  ]);
+  const pinnedReport = await pinResp.json();
+  await page.click('#btn-pin');
+  check(await page.isHidden('#sec-compare'), 'one design pinned and the same one shown: no comparison yet');
+
   // The Pareto set of output surfaces: one point per candidate with a rate, the default
   // choice ringed; clicking a point designs with exactly that F (route "given").
   const [surfResp] = await Promise.all([
@@ -642,7 +666,10 @@ try {
   const withRate = set.candidates.map((c, i) => [c, i]).filter(([c]) => c.observer_rate !== null).map(([, i]) => i);
   check(set.candidates.length >= 3 && JSON.stringify(points) === JSON.stringify(withRate), `the scatter draws the ${withRate.length} candidates with a rate (drawn: ${points.length})`);
   check(await page.$$eval('#pareto .pareto-chosen', cs => cs.length) === (set.chosen === null ? 0 : 1), 'the default choice is ringed');
-  await page.locator('#sec-pareto').screenshot({ path: shot.replace(/\.png$/, '-pareto.png') });
+  const paretoShot = shot.replace(/\.png$/, '-pareto.png');
+  await page.locator('#sec-pareto').screenshot({ path: paretoShot });
+  // The README's picture of the trade-off example's set (docs/pareto.png) is this screenshot.
+  if (updateReference) fs.copyFileSync(paretoShot, path.join(here, '..', '..', 'docs', 'pareto.png'));
   // The last one drawn besides the default (nothing is drawn over it, so a real click reaches it).
   const pick = set.candidates.map((c, i) => [c, i]).filter(([c, i]) => i !== set.chosen && c.valid && c.observer_rate !== null).map(([, i]) => i).pop() ?? -1;
   check(pick >= 0, 'a valid candidate besides the default to click');
@@ -658,6 +685,21 @@ try {
   check(sameF(shownDesign.surface.F, want), `the design shown uses that F: ${JSON.stringify(shownDesign.surface.F)} vs ${JSON.stringify(want)}`);
   await page.waitForFunction(() => /route given/.test(document.querySelector('#surface')?.textContent || ''), null, { timeout: 30_000 });
   check(true, 'the surface section shows the given route');
+
+  // Side by side: the pinned default design against the clicked one, every gain and the
+  // spectrum as each API response says.
+  await page.waitForSelector('#sec-compare:not([hidden])', { timeout: 30_000 });
+  const cmp = await page.$$eval('#compare-table tbody tr', rs => Object.fromEntries(rs.map(r => [r.dataset.row, [r.cells[1].textContent.replace(/ [◀▶]$/, ''), r.cells[2].textContent.replace(/ [◀▶]$/, '')]])));
+  for (const k of ['k1', 'k2', 'k3', 'k4']) {
+    checkShown(cmp[k]?.[0], pinnedReport.gains[k], 4, `comparison, pinned ${k}`);
+    checkShown(cmp[k]?.[1], shownDesign.gains[k], 4, `comparison, shown ${k}`);
+  }
+  checkShown(cmp['observer rate λ (1/s)']?.[0], pinnedReport.observer.rate, 4, 'comparison, pinned observer rate');
+  checkShown(cmp['observer rate λ (1/s)']?.[1], shownDesign.observer.rate, 4, 'comparison, shown observer rate');
+  const eigCount = t => (t || '').split(', ').filter(Boolean).length;
+  check(eigCount(cmp['eig J']?.[0]) === pinnedReport.surface.eig_J.length && eigCount(cmp['eig J']?.[1]) === shownDesign.surface.eig_J.length, `comparison lists both spectra (${JSON.stringify(cmp['eig J'])})`);
+  check(cmp['F'] && cmp['F'][0] !== cmp['F'][1], `the two columns are different surfaces (${JSON.stringify(cmp['F'])})`);
+  check(Object.keys(cmp).some(r => r.startsWith('certified delay')), `the comparison has certified-delay rows (${Object.keys(cmp).join('; ')})`);
 
   check(consoleErrors.length === 0, `no console errors (${consoleErrors.join(' | ')})`);
 } catch (e) {
