@@ -36,7 +36,11 @@ fn main() {
         let mut plain = req.clone();
         plain.delay_chart = false;
         let Ok(set) = surfaces(&req) else {
-            println!("{:<22} (no output-surface family: {})", e.id, surfaces(&req).err().map(|x| x.to_string()).unwrap_or_default());
+            println!(
+                "{:<22} (no output-surface family: {})",
+                e.id,
+                surfaces(&req).err().map(|x| x.to_string()).unwrap_or_default()
+            );
             continue;
         };
         let with = time_ms(reps, || {

@@ -71,6 +71,8 @@ pub struct Candidate {
     pub f_norm: f64,
     /// max(k1, k2, k3, k4) of the design's gains.
     pub gain_max: f64,
+    /// The gains the design would use, [k1, k2, k3, k4].
+    pub gains: [f64; 4],
     /// Largest d̄ with [0, d̄] certified for the uncertain sliding motion (robust criteria).
     pub certified_delay: Option<f64>,
     /// The criterion still held at the chart's cap: `certified_delay` is then a lower bound
@@ -168,6 +170,7 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
                 min_damping: min_damping(&d.surface.form.j),
                 f_norm: norm2(&d.surface.f),
                 gain_max: g.k1.max(g.k2).max(g.k3).max(g.k4),
+                gains: [g.k1, g.k2, g.k3, g.k4],
                 certified_delay: robust.map(|r| r.0),
                 certified_delay_at_cap: robust.is_some_and(|r| r.1),
                 valid: d.valid,

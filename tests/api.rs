@@ -1551,6 +1551,7 @@ async fn surfaces_endpoint() {
             "min_damping",
             "f_norm",
             "gain_max",
+            "gains",
             "certified_delay",
             "valid",
             "reasons",

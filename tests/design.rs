@@ -479,6 +479,12 @@ fn the_surface_set_is_a_checked_pareto_front() {
     assert_eq!(set.chosen, expect);
     let chosen = &c[set.chosen.expect("a valid, damped candidate")];
     assert!(chosen.min_damping >= 0.5 && chosen.valid && !chosen.on_box);
+    // The gains reported are the ones a design with that F uses (designed again here).
+    let mut again = req.clone();
+    again.surface = ftsmc_studio::surface::SurfaceSpec::Given { f: chosen.f.clone() };
+    let g = design(&again).expect("design").gains;
+    assert_eq!(chosen.gains, [g.k1, g.k2, g.k3, g.k4]);
+    assert_eq!(chosen.gain_max, chosen.gains.iter().copied().fold(f64::MIN, f64::max));
 }
 
 /// A front derived by hand (one free parameter, p = m + 1): the triple integrator

@@ -388,7 +388,7 @@ function renderPareto(set) {
   box.append(svg('text', { x: 14, y: (T + H - B) / 2, 'text-anchor': 'middle', 'font-size': 12, transform: `rotate(-90 14 ${(T + H - B) / 2})` }, 'observer rate λ (1/s)'));
   for (const { c, i } of pts) {
     const eig = c.eig_J.map(z => z.im === 0 ? fmt(z.re) : `${fmt(z.re)} ${z.im < 0 ? '−' : '+'} ${fmt(Math.abs(z.im))}i`).join(', ');
-    const title = `F = ${matrixText(c.F)}\neig J = ${eig}\nλ = ${fmt(c.observer_rate)} 1/s, damping ${fmt(c.min_damping, 3)}, ‖F‖ = ${fmt(c.f_norm)}\nmax gain ${fmt(c.gain_max)}, certified delay ${c.certified_delay === null ? '—' : (c.certified_delay_at_cap ? '≥ ' : '') + fmt(c.certified_delay) + ' s'}\n${c.valid ? 'valid' : 'not valid: ' + c.reasons.join(', ')}${c.on_box ? '\non the search box' : ''}`;
+    const title = `F = ${matrixText(c.F)}\neig J = ${eig}\nλ = ${fmt(c.observer_rate)} 1/s, damping ${fmt(c.min_damping, 3)}, ‖F‖ = ${fmt(c.f_norm)}\ngains k1…k4 = ${(c.gains || []).map(g => fmt(g)).join(', ')} (max ${fmt(c.gain_max)}), certified delay ${c.certified_delay === null ? '—' : (c.certified_delay_at_cap ? '≥ ' : '') + fmt(c.certified_delay) + ' s'}\n${c.valid ? 'valid' : 'not valid: ' + c.reasons.join(', ')}${c.on_box ? '\non the search box' : ''}`;
     const colour = dampingColour(c.min_damping);
     const dot = svg('circle', {
       cx: X(c.f_norm), cy: Y(c.observer_rate), r: 6, class: 'pareto-point', 'data-index': i,

@@ -274,10 +274,11 @@ fn schemas() -> Value {
             "discriminator": { "propertyName": "criterion" } }));
     m.insert("SurfaceSet".into(), json!({ "type": "object", "required": ["candidates", "chosen", "objectives", "evaluations"], "properties": {
             "cached": { "type": "boolean" },
-            "candidates": { "type": "array", "items": { "type": "object", "required": ["F", "S", "eig_J", "observer_rate", "min_damping", "f_norm", "gain_max", "certified_delay", "valid", "reasons", "on_box"], "properties": {
+            "candidates": { "type": "array", "items": { "type": "object", "required": ["F", "S", "eig_J", "observer_rate", "min_damping", "f_norm", "gain_max", "gains", "certified_delay", "valid", "reasons", "on_box"], "properties": {
                 "F": { "$ref": "#/components/schemas/Matrix" }, "S": { "$ref": "#/components/schemas/Matrix" }, "K": { "$ref": "#/components/schemas/Matrix" },
                 "eig_J": { "type": "array", "items": { "type": "object", "properties": { "re": num, "im": num } } },
                 "observer_rate": opt_num, "lambda_max": num, "k_transient": opt_num, "min_damping": num, "f_norm": num, "gain_max": num,
+                "gains": { "type": "array", "items": num, "minItems": 4, "maxItems": 4, "description": "[k1, k2, k3, k4]" },
                 "certified_delay": opt_num, "certified_delay_at_cap": { "type": "boolean" }, "valid": { "type": "boolean" }, "reasons": { "type": "array", "items": { "type": "string" } }, "on_box": { "type": "boolean" } } } },
             "chosen": { "type": ["integer", "null"] }, "rule": { "type": "string" },
             "objectives": { "type": "array", "items": { "type": "string" } }, "evaluations": { "type": "integer" }, "k_box": num, "search_ms": num,
