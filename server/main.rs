@@ -89,6 +89,19 @@ enum Command {
         /// 0 turns it off, e.g. to measure uncached speed).
         #[arg(long)]
         cache_entries: Option<usize>,
+        /// The full-access token, from FILE (no group or world permissions; ≥ 32 printable
+        /// characters). Required on loopback only if given; generated when a non-loopback
+        /// address is bound without one.
+        #[arg(long, value_name = "FILE")]
+        token_file: Option<PathBuf>,
+        /// The read-only token (view results, recordings and history), from FILE; generated
+        /// beside the full token otherwise.
+        #[arg(long, value_name = "FILE")]
+        read_token_file: Option<PathBuf>,
+        /// Serve a non-loopback address without any token (loudly warned at start and in
+        /// /api/health).
+        #[arg(long)]
+        allow_anonymous: bool,
     },
 }
 
@@ -162,8 +175,12 @@ fn main() -> ExitCode {
             request_timeout_secs,
             cpu_slots,
             cache_entries,
+            token_file,
+            read_token_file,
+            allow_anonymous,
         }) => {
-            let mut config = ftsmc_studio::api::ServeConfig { addr, data_dir, ..Default::default() };
+            let access = ftsmc_studio::api::auth::AccessSetup { token_file, read_token_file, allow_anonymous };
+            let mut config = ftsmc_studio::api::ServeConfig { addr, data_dir, access, ..Default::default() };
             if let Some(dir) = web_dir {
                 config.web_dir = dir;
             }
@@ -221,6 +238,9 @@ fn run_server(config: ftsmc_studio::api::ServeConfig) -> Result<ExitCode, String
         .build()
         .map_err(|e| format!("cannot start the async runtime: {e}"))?;
     let addr = config.addr;
-    runtime.block_on(ftsmc_studio::api::serve(config)).map_err(|e| format!("the server on {addr} failed: {e}"))?;
+    runtime.block_on(ftsmc_studio::api::serve(config)).map_err(|e| match e {
+        ftsmc_studio::api::ServeError::Access(e) => e.to_string(),
+        ftsmc_studio::api::ServeError::Io(e) => format!("the server on {addr} failed: {e}"),
+    })?;
     Ok(ExitCode::SUCCESS)
 }

@@ -17,6 +17,10 @@ use std::time::{Duration, Instant};
 
 use ftsmc_studio::api::{self, AppState, Limits};
 
+/// The tokens of the protected studio the page is tested against.
+const FULL_TOKEN: &str = "browser-test-full-token-0123456789abcdef";
+const READ_TOKEN: &str = "browser-test-read-token-0123456789abcdef";
+
 fn missing_prerequisites(root: &Path) -> Vec<String> {
     let mut missing = Vec::new();
     let chromium = std::env::var("CHROMIUM").unwrap_or_else(|_| "/usr/bin/chromium".into());
@@ -58,7 +62,11 @@ fn the_page_designs_simulates_plots_and_downloads_in_chromium() {
 
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
     let data = tempfile::tempdir().unwrap();
-    let state = AppState::new(data.path(), root.join("web"), Limits::default()).unwrap();
+    // Token-protected (README "Sharing the studio"): the page is opened with ?token=, which it
+    // must take into sessionStorage and send with every API call; its recording link and
+    // event stream are signed links.
+    let access = api::auth::Access::with_tokens(FULL_TOKEN, READ_TOKEN).unwrap();
+    let state = AppState::with_access(data.path(), root.join("web"), Limits::default(), access).unwrap();
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0")).unwrap();
     let addr = listener.local_addr().unwrap();
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
@@ -67,7 +75,7 @@ fn the_page_designs_simulates_plots_and_downloads_in_chromium() {
     }));
 
     let shot = root.join("artifacts/browser.png");
-    let url = format!("http://{addr}/");
+    let url = format!("http://{addr}/?token={FULL_TOKEN}");
     let mut child = Command::new("node")
         .arg(root.join("tests/browser/e2e.mjs"))
         .arg(&url)

@@ -292,8 +292,32 @@ function showProblem(problem, scope = form, box = $('#form-error')) {
 // ---------------------------------------------------------------------------------------
 // API calls
 
+// The token (a studio served beyond loopback; README "Sharing the studio"): a `?token=` in the
+// address is taken once into sessionStorage and removed from the address bar (so it is not
+// bookmarked, shared or sent as a Referer); every API call then sends it as a Bearer header.
+const TOKEN_KEY = 'ftsmc-studio-token';
+function takeTokenFromAddress() {
+  const u = new URL(window.location.href);
+  const t = u.searchParams.get('token');
+  if (t === null) return;
+  if (t.trim()) sessionStorage.setItem(TOKEN_KEY, t.trim());
+  u.searchParams.delete('token');
+  history.replaceState(history.state, '', u.pathname + u.search + u.hash);
+}
+function sessionToken() { return sessionStorage.getItem(TOKEN_KEY); }
+
+// A 401: ask for the token (the page's shell is public, the API is not).
+function askForToken(detail) {
+  const box = $('#token-form');
+  if (!box) return;
+  $('#token-detail').textContent = detail || 'This studio needs a token.';
+  box.hidden = false;
+}
+
 async function api(method, path, body) {
   const opts = { method, headers: {} };
+  const token = sessionToken();
+  if (token) opts.headers.Authorization = `Bearer ${token}`;
   if (body !== undefined) {
     opts.headers['Content-Type'] = 'application/json';
     opts.body = JSON.stringify(body);
@@ -307,6 +331,7 @@ async function api(method, path, body) {
   const text = await res.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch (_) { data = null; }
+  if (res.status === 401) askForToken(data?.detail);
   if (!res.ok) throw (data && data.detail) ? data : { title: res.statusText, status: res.status, detail: text };
   return data;
 }
@@ -427,7 +452,10 @@ async function doSimulate() {
     const req = buildRequest();
     const created = await api('POST', '/api/jobs', req);
     progress(0, `job ${created.id.slice(0, 8)} queued (${created.total_runs} runs)`);
-    const status = await followJob(created);
+    let status = await followJob(created);
+    // With a token, the status document (not the event stream) carries the fresh signed link
+    // of the recording.
+    if (sessionToken() && status.state === 'succeeded') status = await api('GET', created.status_url);
     if (status.state === 'failed') throw status.error || { title: 'Job failed', detail: 'the job failed' };
     resetResults();
     renderOutcome(status.result, req.plant?.delay?.max);
@@ -685,9 +713,11 @@ function renderOutcome(result, dBar) {
 
 function setDownloads(recording, doc) {
   const rrd = $('#download-rrd');
+  // A plain link cannot send the token: with one in force the result carries a signed link.
+  if (recording && doc?.recording_signed_url) recording = doc.recording_signed_url;
   if (recording) {
     rrd.href = recording;
-    rrd.setAttribute('download', `ftsmc-${recording.split('/').pop()}.rrd`);
+    rrd.setAttribute('download', `ftsmc-${recording.split('?')[0].split('/').pop()}.rrd`);
     rrd.hidden = false;
   } else rrd.hidden = true;
   if (jsonUrl) URL.revokeObjectURL(jsonUrl);
@@ -1191,8 +1221,9 @@ async function loadHealth() {
   const h = $('#health');
   try {
     const r = await api('GET', '/api/health');
-    h.textContent = `server ${r.version} · ${r.cpu_in_use}/${r.cpu_slots} CPU slots busy · ${r.jobs.running} jobs running`;
-    h.className = 'health ok';
+    h.textContent = `server ${r.version} · ${r.cpu_in_use}/${r.cpu_slots} CPU slots busy · ${r.jobs.running} jobs running` +
+      (r.warnings && r.warnings.length ? ` · ⚠ ${r.warnings.join(' ')}` : '');
+    h.className = r.warnings && r.warnings.length ? 'health bad' : 'health ok';
   } catch (_) {
     h.textContent = 'server unreachable';
     h.className = 'health bad';
@@ -1200,6 +1231,12 @@ async function loadHealth() {
 }
 
 async function init() {
+  takeTokenFromAddress();
+  $('#token-form').addEventListener('submit', ev => {
+    ev.preventDefault();
+    const t = $('#token-input').value.trim();
+    if (t) { sessionStorage.setItem(TOKEN_KEY, t); window.location.reload(); }
+  });
   form.addEventListener('input', () => { updatePreview(); });
   form.addEventListener('change', () => { syncVisibility(); updatePreview(); });
   $('#add-scenario').addEventListener('click', () => { $('#scenarios').append(scenarioRow({ uncertainty: 'adversarial', disturbance: 'adversarial', seed: $$('#scenarios tr').length + 1 })); updatePreview(); });

@@ -12,6 +12,8 @@
 //! | variant | status | when |
 //! |---|---|---|
 //! | [`ApiError::MalformedJson`] | 400 | the body is not JSON |
+//! | [`ApiError::Unauthorized`] | 401 | a token is in force and the request has none, a wrong one, or a bad / expired signed link |
+//! | [`ApiError::Forbidden`] | 403 | the read-only token on a method that needs the full token |
 //! | [`ApiError::PayloadTooLarge`] | 413 | the body exceeds [`super::Limits::max_body_bytes`] |
 //! | [`ApiError::UnsupportedMediaType`] | 415 | no `Content-Type: application/json` |
 //! | [`ApiError::Invalid`] | 422 | JSON of the wrong shape, or values out of range (with the field path) |
@@ -58,6 +60,18 @@ pub enum ApiError {
     #[error("{detail}")]
     MalformedJson {
         /// Parser message (with line and column).
+        detail: String,
+    },
+    /// No valid credentials ([`super::auth`]).
+    #[error("{detail}")]
+    Unauthorized {
+        /// Why, and what to send.
+        detail: String,
+    },
+    /// The caller's role may not do this ([`super::auth`]).
+    #[error("{detail}")]
+    Forbidden {
+        /// What was refused.
         detail: String,
     },
     /// The body exceeds the size limit.
@@ -123,6 +137,8 @@ impl ApiError {
     pub fn status(&self) -> StatusCode {
         match self {
             ApiError::MalformedJson { .. } => StatusCode::BAD_REQUEST,
+            ApiError::Unauthorized { .. } => StatusCode::UNAUTHORIZED,
+            ApiError::Forbidden { .. } => StatusCode::FORBIDDEN,
             ApiError::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             ApiError::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
             ApiError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
@@ -137,6 +153,8 @@ impl ApiError {
     fn slug_and_title(&self) -> (&'static str, &'static str) {
         match self {
             ApiError::MalformedJson { .. } => ("malformed-json", "Malformed JSON"),
+            ApiError::Unauthorized { .. } => ("unauthorized", "Unauthorized"),
+            ApiError::Forbidden { .. } => ("forbidden", "Forbidden"),
             ApiError::PayloadTooLarge { .. } => ("payload-too-large", "Request body too large"),
             ApiError::UnsupportedMediaType => ("unsupported-media-type", "Unsupported media type"),
             ApiError::Invalid { .. } => ("invalid-value", "Invalid value"),
@@ -175,6 +193,9 @@ impl IntoResponse for ApiError {
         let mut response = (status, Json(self.problem())).into_response();
         let headers = response.headers_mut();
         headers.insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
+        if matches!(self, ApiError::Unauthorized { .. }) {
+            headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer realm=\"ftsmc-studio\""));
+        }
         if matches!(self, ApiError::Busy | ApiError::Timeout { .. } | ApiError::TooManyJobs { .. }) {
             headers.insert(header::RETRY_AFTER, HeaderValue::from_static("5"));
         }

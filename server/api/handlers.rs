@@ -183,6 +183,27 @@ fn run_simulation(
     Ok(text)
 }
 
+/// With a token in force, a result document's recording also gets a short-lived signed link
+/// (`recording_signed_url`, [`super::auth::Access::sign`]), made fresh for each response: the
+/// page's download link (a plain `<a href>`, which cannot send the Bearer header) and any link
+/// a user shares then carry no token. `text` holds `"recording_id":"<id>"` (from
+/// [`run_simulation`]); without a token the text is returned as it is.
+fn with_signed_recording(state: &AppState, text: String) -> String {
+    const KEY: &str = "\"recording_id\":\"";
+    let Some(at) = text.find(KEY) else { return text };
+    let id_start = at + KEY.len();
+    let Some(id_len) = text[id_start..].find('"') else { return text };
+    let id = &text[id_start..id_start + id_len];
+    let Some(link) = state.access().sign(&format!("/api/recordings/{id}"), super::auth::SIGNED_LINK_TTL) else {
+        return text;
+    };
+    let mut out = String::with_capacity(text.len() + link.len() + 32);
+    out.push_str(&text[..at]);
+    out.push_str(&format!("\"recording_signed_url\":\"{link}\","));
+    out.push_str(&text[at..]);
+    out
+}
+
 /// A JSON text as a 200 response.
 fn json_text(text: String) -> Response {
     ([(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))], text).into_response()
@@ -203,6 +224,15 @@ pub(super) async fn health(State(state): State<AppState>) -> Json<Value> {
         "jobs": { "queued": queued, "running": running },
         "cache": state.cache().stats(),
         "limits": limits_json(l),
+        "access": match state.access() {
+            super::auth::Access::Open => "open (loopback)",
+            super::auth::Access::Anonymous => "anonymous",
+            super::auth::Access::Tokens(_) => "tokens",
+        },
+        "warnings": match state.access() {
+            super::auth::Access::Anonymous => vec![super::ANONYMOUS_WARNING],
+            _ => Vec::new(),
+        },
     }))
 }
 
@@ -687,7 +717,7 @@ pub(super) async fn simulate(
     let req = simulate_request(dto, state.limits(), Mode::Sync)?;
     let st = state.clone();
     let text = on_cpu(&state, move || run_simulation(&st, &req, &|_| {})).await??;
-    Ok(json_text(text))
+    Ok(json_text(with_signed_recording(&state, text)))
 }
 
 pub(super) async fn create_job(
@@ -728,7 +758,10 @@ pub(super) async fn create_job(
         "state": status.state,
         "total_runs": status.total_runs,
         "status_url": location,
-        "events_url": format!("{location}/events"),
+        // A browser's EventSource cannot send the Bearer header: with a token in force the
+        // event stream's URL is a signed link.
+        "events_url": state.access().sign(&format!("{location}/events"), super::auth::SIGNED_LINK_TTL)
+            .unwrap_or_else(|| format!("{location}/events")),
     });
     let mut response = (StatusCode::ACCEPTED, Json(body)).into_response();
     if let Ok(v) = HeaderValue::from_str(&location) {
@@ -742,7 +775,7 @@ fn find_job(state: &AppState, id: &str) -> Result<Arc<jobs::Job>, ApiError> {
 }
 
 pub(super) async fn job_status(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    Ok(json_text(find_job(&state, &id)?.status().to_json()))
+    Ok(json_text(with_signed_recording(&state, find_job(&state, &id)?.status().to_json())))
 }
 
 pub(super) async fn job_events(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {

@@ -17,10 +17,15 @@
 //!
 //! Everything else is served from the `web/` directory ([`tower_http::services::ServeDir`]).
 //!
+//! Who may call what is [`auth`]'s rule: open on loopback, a token anywhere else; it is
+//! checked for every `/api/…` request before its body is read. Every response carries the
+//! security headers of [`security_headers`].
+//!
 //! CPU-heavy work (design, LMI, simulation) runs on tokio's blocking pool behind a
 //! semaphore of [`Limits::cpu_slots`] permits, so `/api/health` and static files stay fast
 //! while batches run. Errors are RFC 9457 problem documents ([`error::ApiError`]).
 
+pub mod auth;
 pub mod cache;
 pub mod error;
 mod handlers;
@@ -43,6 +48,7 @@ use tower_http::services::ServeDir;
 use tower_http::timeout::RequestBodyTimeoutLayer;
 use tower_http::trace::TraceLayer;
 
+use auth::{Access, AccessSetup, Refusal, TokenSource};
 use cache::{CacheLimits, ResponseCache};
 pub use error::{ApiError, Problem};
 use jobs::JobRegistry;
@@ -142,6 +148,8 @@ pub struct ServeConfig {
     pub web_dir: PathBuf,
     /// Limits.
     pub limits: Limits,
+    /// Token files and `--allow-anonymous` ([`auth`]). Default: none.
+    pub access: AccessSetup,
 }
 
 impl Default for ServeConfig {
@@ -151,6 +159,7 @@ impl Default for ServeConfig {
             data_dir: PathBuf::from("data"),
             web_dir: default_web_dir(),
             limits: Limits::default(),
+            access: AccessSetup::default(),
         }
     }
 }
@@ -185,12 +194,24 @@ struct Inner {
     cache: ResponseCache,
     examples: Vec<ExampleEntry>,
     web_dir: PathBuf,
+    access: Access,
     started: Instant,
 }
 
 impl AppState {
-    /// State with recordings under `data_dir/recordings` and the given web directory.
+    /// State with recordings under `data_dir/recordings` and the given web directory, open to
+    /// everyone ([`Access::Open`]).
     pub fn new(data_dir: impl Into<PathBuf>, web_dir: impl Into<PathBuf>, limits: Limits) -> std::io::Result<Self> {
+        Self::with_access(data_dir, web_dir, limits, Access::Open)
+    }
+
+    /// As [`AppState::new`], under the access rule `access`.
+    pub fn with_access(
+        data_dir: impl Into<PathBuf>,
+        web_dir: impl Into<PathBuf>,
+        limits: Limits,
+        access: Access,
+    ) -> std::io::Result<Self> {
         let data_dir = data_dir.into();
         let recordings = RecordingStore::open(data_dir.join("recordings"), limits.recordings)?;
         let examples = crate::examples::EXAMPLES
@@ -213,13 +234,19 @@ impl AppState {
             recordings,
             examples,
             web_dir: web_dir.into(),
+            access,
             started: Instant::now(),
         })))
     }
 
-    /// From a [`ServeConfig`].
-    pub fn from_config(config: &ServeConfig) -> std::io::Result<Self> {
-        Self::new(&config.data_dir, &config.web_dir, config.limits.clone())
+    /// From a [`ServeConfig`], under the access rule `access` (see [`Access::decide`]).
+    pub fn from_config(config: &ServeConfig, access: Access) -> std::io::Result<Self> {
+        Self::with_access(&config.data_dir, &config.web_dir, config.limits.clone(), access)
+    }
+
+    /// The access rule in force.
+    pub fn access(&self) -> &Access {
+        &self.0.access
     }
 
     /// The limits in force.
@@ -310,6 +337,69 @@ async fn time_limit(State(state): State<AppState>, request: Request, next: Next)
     }
 }
 
+/// The access rule ([`auth`]) on every `/api/…` request, before anything reads its body:
+/// 401 / 403 problems, logged without the credentials.
+async fn authorize(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    let access = state.access();
+    if !access.requires_token() {
+        return next.run(request).await;
+    }
+    let method = request.method().as_str().to_owned();
+    let uri = request.uri().clone();
+    let authorization = request.headers().get(axum::http::header::AUTHORIZATION).and_then(|v| v.to_str().ok());
+    // The path as the client sent it (this runs inside `/api`, where the router strips it).
+    let path = request
+        .extensions()
+        .get::<axum::extract::OriginalUri>()
+        .map_or_else(|| uri.path().to_owned(), |o| o.0.path().to_owned());
+    match access.check(&method, &path, uri.query(), authorization) {
+        Ok(role) => {
+            let mut request = request;
+            request.extensions_mut().insert(role);
+            next.run(request).await
+        }
+        Err(Refusal::Unauthorized(detail)) => {
+            tracing::warn!(%method, %path, reason = %detail, "refused: no valid credentials");
+            ApiError::Unauthorized { detail }.into_response()
+        }
+        Err(Refusal::Forbidden(detail)) => {
+            tracing::warn!(%method, %path, reason = %detail, "refused: the read-only token");
+            ApiError::Forbidden { detail }.into_response()
+        }
+    }
+}
+
+/// The page's Content-Security-Policy: scripts, styles and fetches from the studio's own
+/// origin only, inline style attributes (the page sets colours on its legend swatches and SVG
+/// points), images from the origin and from `data:` / `blob:` URLs (canvas exports), no
+/// plugins, no framing by other sites, no `<base>` rewriting, forms posting only to the origin.
+pub const CONTENT_SECURITY_POLICY: &str = "default-src 'self'; script-src 'self'; style-src 'self'; style-src-attr 'unsafe-inline'; img-src 'self' data: blob:; connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'none'; form-action 'self'";
+
+/// The policy for `/viewer/…`, the Rerun 0.36 web viewer (issue "Keep, view and share"), read
+/// off `re_web_viewer_server` 0.36.3's `web_viewer/index.html` and `re_viewer.js`: its two
+/// static inline scripts and its inline `<style>` (and the file dialog's injected style) by
+/// SHA-256 hash, `'wasm-unsafe-eval'` for `WebAssembly.instantiate` (the page deletes
+/// `instantiateStreaming`), no `'unsafe-eval'` (no eval or `new Function` in it), no workers;
+/// `connect-src 'self'` lets it fetch its wasm and the recording and blocks its telemetry and
+/// example-manifest calls; the studio may frame it.
+pub const VIEWER_CONTENT_SECURITY_POLICY: &str = "default-src 'self'; script-src 'self' 'wasm-unsafe-eval' 'sha256-bEJrLm/n01l/J4R4qTa+dfkl3VBdPWtXQR63BC21GPE=' 'sha256-jYmZg+EwlthuYEPGuxFdqBXNS6eItXmmvqh4Zt5z1IY='; style-src 'self' 'sha256-HFBBtjX4cjH/nst2wX8PMKs9uNKI009h1iR55SwEqJs=' 'sha256-9tSqG2Th9gNn6sbn1ZYMSqakJLznxnsamRDeigez2Mo='; img-src 'self' data: blob:; connect-src 'self'; worker-src 'none'; object-src 'none'; base-uri 'none'; frame-ancestors 'self'";
+
+/// Security headers on every response: [`CONTENT_SECURITY_POLICY`] (under `/viewer/`,
+/// [`VIEWER_CONTENT_SECURITY_POLICY`]), `X-Content-Type-Options: nosniff`,
+/// `Referrer-Policy: no-referrer` (a signed link in a URL never travels to another site in a
+/// Referer).
+async fn security_headers(request: Request, next: Next) -> Response {
+    use axum::http::{HeaderValue, header};
+    let viewer = request.uri().path().starts_with("/viewer/");
+    let mut response = next.run(request).await;
+    let h = response.headers_mut();
+    let csp = if viewer { VIEWER_CONTENT_SECURITY_POLICY } else { CONTENT_SECURITY_POLICY };
+    h.insert(header::CONTENT_SECURITY_POLICY, HeaderValue::from_static(csp));
+    h.insert(header::X_CONTENT_TYPE_OPTIONS, HeaderValue::from_static("nosniff"));
+    h.insert(header::REFERRER_POLICY, HeaderValue::from_static("no-referrer"));
+    response
+}
+
 /// The whole application: the API routes (all in this one table), the web page, limits.
 pub fn router(state: AppState) -> Router {
     let limits = state.limits().clone();
@@ -331,9 +421,15 @@ pub fn router(state: AppState) -> Router {
         .method_not_allowed_fallback(handlers::method_not_allowed)
         .layer(middleware::from_fn_with_state(state.clone(), time_limit))
         .layer(DefaultBodyLimit::max(limits.max_body_bytes))
-        .layer(RequestBodyTimeoutLayer::new(limits.body_timeout));
+        .layer(RequestBodyTimeoutLayer::new(limits.body_timeout))
+        .layer(middleware::from_fn_with_state(state.clone(), authorize));
     let web = ServeDir::new(&state.0.web_dir).append_index_html_on_directories(true);
-    Router::new().nest("/api", api).fallback_service(web).layer(TraceLayer::new_for_http()).with_state(state)
+    Router::new()
+        .nest("/api", api)
+        .fallback_service(web)
+        .layer(middleware::from_fn(security_headers))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
 }
 
 /// Serve on an already bound listener until the future `shutdown` completes.
@@ -345,9 +441,22 @@ pub async fn serve_on(
     axum::serve(listener, router(state)).with_graceful_shutdown(shutdown).await
 }
 
-/// Bind `config.addr`, print the URL, and serve until Ctrl-C.
-pub async fn serve(config: ServeConfig) -> std::io::Result<()> {
-    let state = AppState::from_config(&config)?;
+/// Why `serve` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The access rule could not be set up (a token file).
+    #[error(transparent)]
+    Access(#[from] auth::AuthError),
+    /// Binding, the data directory, or serving failed.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
+/// Decide the access rule for `config.addr` ([`Access::decide`]), bind, print the URL (with
+/// the generated tokens, once), and serve until Ctrl-C.
+pub async fn serve(config: ServeConfig) -> Result<(), ServeError> {
+    let decided = Access::decide(config.addr.ip(), &config.access)?;
+    let state = AppState::from_config(&config, decided.access.clone())?;
     let listener = tokio::net::TcpListener::bind(config.addr).await?;
     let addr = listener.local_addr()?;
     println!(
@@ -355,6 +464,32 @@ pub async fn serve(config: ServeConfig) -> std::io::Result<()> {
         config.data_dir.display(),
         config.web_dir.display()
     );
+    match &decided.access {
+        Access::Open => println!("ftsmc-studio: loopback only, no token needed"),
+        Access::Anonymous => {
+            eprintln!("{}", "!".repeat(78));
+            eprintln!("ftsmc-studio: WARNING: {}", ANONYMOUS_WARNING);
+            eprintln!("{}", "!".repeat(78));
+        }
+        Access::Tokens(_) => {
+            let host = if addr.ip().is_unspecified() {
+                hostname().unwrap_or_else(|| addr.ip().to_string())
+            } else {
+                addr.ip().to_string()
+            };
+            let host = if host.contains(':') { format!("[{host}]") } else { host };
+            println!(
+                "ftsmc-studio: every /api request needs a token (Authorization: Bearer …; the page takes ?token= once)"
+            );
+            for (label, source) in [("full access", &decided.full), ("read only  ", &decided.read)] {
+                match source {
+                    Some(TokenSource::Generated(t)) => println!("  {label}: http://{host}:{}/?token={t}", addr.port()),
+                    Some(TokenSource::File(p)) => println!("  {label}: the token in {}", p.display()),
+                    None => {}
+                }
+            }
+        }
+    }
     println!("ftsmc-studio: {} built-in examples preloaded; press Ctrl-C to stop", state.examples().len());
     let server = serve_on(listener, state, async {
         let _ = tokio::signal::ctrl_c().await;
@@ -370,7 +505,17 @@ pub async fn serve(config: ServeConfig) -> std::io::Result<()> {
         }
     };
     tokio::select! {
-        result = server => result,
+        result = server => Ok(result?),
         () = force => Ok(()),
     }
+}
+
+/// The start-up and `/api/health` warning of [`Access::Anonymous`].
+pub const ANONYMOUS_WARNING: &str = "serving a non-loopback address without a token (--allow-anonymous): anyone who can reach the port may design, queue jobs and read every recording";
+
+/// This machine's host name (for the printed URL of a wildcard bind).
+fn hostname() -> Option<String> {
+    let name = std::fs::read_to_string("/proc/sys/kernel/hostname").ok()?;
+    let name = name.trim();
+    (!name.is_empty()).then(|| name.to_owned())
 }

@@ -41,6 +41,10 @@ if (!url) {
   console.error('usage: node e2e.mjs URL [screenshot.png]');
   process.exit(2);
 }
+// A token-protected studio is given as URL?token=…: the page takes it from the address; the
+// test's own API calls send it as a Bearer header.
+const token = new URL(url).searchParams.get('token');
+const auth = token ? { Authorization: `Bearer ${token}` } : {};
 const here = path.dirname(fileURLToPath(import.meta.url));
 const referenceDir = path.join(here, 'reference');
 const updateReference = process.env.FTSMC_UPDATE_BROWSER_REFERENCE === '1';
@@ -297,6 +301,12 @@ page.on('pageerror', e => consoleErrors.push(String(e)));
 try {
   await page.goto(url, { waitUntil: 'load' });
   await page.waitForSelector('body[data-ready="true"]', { timeout: 30_000 });
+  if (token) {
+    check(!page.url().includes('token='), `the page removed the token from the address bar (${page.url()})`);
+    const bare = await page.request.get(new URL('/api/health', url).href);
+    check(bare.status() === 401, `the API refuses a request without the token (${bare.status()})`);
+    check(await page.evaluate(() => sessionStorage.getItem('ftsmc-studio-token')) === token, 'the page keeps the token in sessionStorage');
+  }
   const presets = await page.$$eval('#preset option', os => os.map(o => o.value).filter(Boolean));
   check(presets.length > 0, `the preset list has entries (${presets.join(', ')})`);
   const preset = presets.includes('matched') ? 'matched' : presets[0];
@@ -344,7 +354,7 @@ try {
     check((await answered).status() === 200, `${name}: POST /api/delay from the page answered 200`);
     await page.waitForSelector('#delay-output[data-state="done"], #delay-output[data-state="error"]', { state: 'attached', timeout: 60_000 });
     check(await page.getAttribute('#delay-output', 'data-state') === 'done', `${name}: the chart is drawn, not an error (${await page.textContent('#delay-error')})`);
-    const independent = await page.request.post(new URL('/api/delay', url).href, { data: body, timeout: 180_000 });
+    const independent = await page.request.post(new URL('/api/delay', url).href, { data: body, timeout: 180_000, headers: auth });
     check(independent.ok(), `${name}: POST /api/delay fetched by the test answered ${independent.status()}`);
     const chart = await independent.json();
     const px = checkDelayChart(name, await page.evaluate(readDelayChart, '#delay-output'), chart, undefined);
@@ -412,7 +422,7 @@ try {
   check(partial.length >= 2, `the progress text showed ${partial.length} partial run counts (${[...new Set(counts)].join(', ')})`);
 
   // The job's JSON, fetched independently of the page.
-  const statusResponse = await page.request.get(new URL(`/api/jobs/${jobId}`, url).href);
+  const statusResponse = await page.request.get(new URL(`/api/jobs/${jobId}`, url).href, { headers: auth });
   check(statusResponse.ok(), `GET /api/jobs/${jobId} answered ${statusResponse.status()}`);
   const status = await statusResponse.json();
   check(status.state === 'succeeded', `the job ${jobId} succeeded`);
@@ -593,8 +603,15 @@ try {
 
   // The recording link downloads a Rerun file.
   const href = await page.getAttribute('#download-rrd', 'href');
-  check(/^\/api\/recordings\/[0-9a-f]{32}$/.test(href), `the recording link points at ${href}`);
-  check(href === result.recording, `the recording link is the job's recording (${result.recording})`);
+  if (token) {
+    // A plain link cannot send the token: the page links the result's signed URL, which
+    // names the same recording and carries no token.
+    check(/^\/api\/recordings\/[0-9a-f]{32}\?expires=\d+&sig=[0-9a-f]{64}$/.test(href) && !href.includes(token), `the recording link is a signed link without the token: ${href}`);
+    check(href.split('?')[0] === result.recording, `the signed link names the job's recording (${result.recording})`);
+  } else {
+    check(/^\/api\/recordings\/[0-9a-f]{32}$/.test(href), `the recording link points at ${href}`);
+    check(href === result.recording, `the recording link is the job's recording (${result.recording})`);
+  }
   const [download] = await Promise.all([page.waitForEvent('download', { timeout: 60_000 }), page.click('#download-rrd')]);
   const saved = path.join(downloadsDir, download.suggestedFilename());
   await download.saveAs(saved);
