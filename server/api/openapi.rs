@@ -322,7 +322,8 @@ fn schemas() -> Value {
             "settings": { "type": "object", "additionalProperties": true },
             "warnings": { "type": "array", "items": { "type": "string" } },
             "recording": { "type": "string", "description": "Download URL /api/recordings/{id}" },
-            "recording_id": { "type": "string" } } }));
+            "recording_id": { "type": "string" },
+            "recording_signed_url": { "type": "string", "description": "with a token in force: a signed link to the recording, valid 15 minutes, that needs no token (absent on an open studio)" } } }));
     m.insert("AssumptionViolation".into(), json!({ "type": "object", "required": ["assumption", "assumed", "observed", "first_t"],
             "description": "A run breaking one of the proofs' assumptions: e0 (‖e(0)‖ ≤ e0), beta (‖e(t − d)‖ ≤ β‖e(t)‖), epsilon (‖z(t − d)‖ ≤ ε‖z(t)‖), gamma (‖z‖ ≤ γ, Case 2)",
             "properties": { "assumption": { "enum": ["beta", "epsilon", "gamma", "e0"] }, "assumed": num, "observed": num,
@@ -377,12 +378,17 @@ pub fn document() -> &'static Value {
             "info": {
                 "title": "ftsmc-studio",
                 "version": env!("CARGO_PKG_VERSION"),
-                "description": "Design studio for finite-time sliding-mode controllers with a reduced-order observer for uncertain time-delay systems (Tsai & Nguyen). Errors are RFC 9457 application/problem+json.",
+                "description": "Design studio for finite-time sliding-mode controllers with a reduced-order observer for uncertain time-delay systems (Tsai & Nguyen). Errors are RFC 9457 application/problem+json. Beyond loopback every path needs a Bearer token (components.securitySchemes.bearer).",
                 "license": { "name": "MIT OR Apache-2.0", "identifier": "MIT OR Apache-2.0" }
             },
             "servers": [ { "url": "/" } ],
             "paths": paths(),
-            "components": { "schemas": schemas() },
+            "components": {
+                "schemas": schemas(),
+                "securitySchemes": { "bearer": { "type": "http", "scheme": "bearer",
+                    "description": "Needed on every path when the studio serves a non-loopback address or was given --token-file (README \"Sharing the studio\"): the full token for every method, the read token for GET only. Missing or wrong: 401 unauthorized; the read token on a write: 403 forbidden (both problem documents, decided before the body is read). A loopback studio without token files needs none. Signed links (events_url, recording_signed_url) carry ?expires=…&sig=… instead." } }
+            },
+            "security": [ { "bearer": [] }, {} ],
         })
     })
 }
