@@ -1568,3 +1568,46 @@ async fn surfaces_endpoint() {
     bad["plant"]["B"] = json!([[0.0], [0.0], [0.0]]);
     post(&s.app, "/api/surfaces", &bad).await.problem(422, Some("plant.B"));
 }
+
+/// The Rerun web viewer at `/viewer/`: its page, script and wasm with their types (the wasm is
+/// the crate's own file: it starts with the wasm magic `\0asm`); nothing else under
+/// `/viewer/`, and no way out of it to the file system; `/viewer` goes to `/viewer/` with the
+/// query kept; a recording is also reachable as `/api/recordings/{id}.rrd` (the viewer opens
+/// only `.rrd` URLs).
+#[tokio::test]
+async fn the_viewer_is_served_and_nothing_else_under_it() {
+    let s = studio();
+    let page = get(&s.app, "/viewer/").await;
+    assert_eq!(page.status, 200);
+    assert!(page.content_type().starts_with("text/html"));
+    assert!(String::from_utf8_lossy(&page.body).contains("re_viewer.js"));
+    let csp = page.headers.get(header::CONTENT_SECURITY_POLICY).unwrap().to_str().unwrap();
+    assert!(csp.contains("'wasm-unsafe-eval'") && !csp.contains("'unsafe-eval'"), "{csp}");
+    let js = get(&s.app, "/viewer/re_viewer.js").await;
+    assert_eq!((js.status.as_u16(), js.content_type()), (200, "text/javascript; charset=utf-8"));
+    let wasm = get(&s.app, "/viewer/re_viewer_bg.wasm").await;
+    assert_eq!((wasm.status.as_u16(), wasm.content_type()), (200, "application/wasm"));
+    assert!(wasm.body.starts_with(b"\0asm"), "the wasm magic");
+    for bad in [
+        "/viewer/index.htm",
+        "/viewer/sw.js",
+        "/viewer/..%2fCargo.toml",
+        "/viewer/%2e%2e%2f%2e%2e%2fetc%2fpasswd",
+        "/viewer/..%5cCargo.toml",
+        "/viewer/re_viewer.js%00.wasm",
+    ] {
+        assert_eq!(get(&s.app, bad).await.status, 404, "{bad}");
+    }
+    let r = get(&s.app, "/viewer?url=x.rrd").await;
+    assert_eq!(r.status, 308);
+    assert_eq!(r.headers.get(header::LOCATION).unwrap(), "/viewer/?url=x.rrd");
+
+    let sim = post(&s.app, "/api/simulate", &sim_request()).await;
+    assert_eq!(sim.status, 200);
+    let rec = sim.json()["recording"].as_str().unwrap().to_owned();
+    let plain = get(&s.app, &rec).await;
+    let rrd = get(&s.app, &format!("{rec}.rrd")).await;
+    assert_eq!(rrd.status, 200);
+    assert_eq!(rrd.body, plain.body);
+    assert_eq!(get(&s.app, &format!("{rec}.rrdx")).await.status, 404);
+}

@@ -274,7 +274,7 @@ async fn a_signed_recording_link_opens_only_its_recording() {
     let result: Value = serde_json::from_slice(&body).unwrap();
     let plain = result["recording"].as_str().expect("recording");
     let signed = result["recording_signed_url"].as_str().expect("a signed link when a token is in force");
-    assert!(signed.starts_with(&format!("{plain}?expires=")) && !signed.contains(FULL) && !signed.contains(READ));
+    assert!(signed.starts_with(&format!("{plain}.rrd?expires=")) && !signed.contains(FULL) && !signed.contains(READ));
     let (status, headers, rrd) = call(&app, "GET", signed, None, "").await;
     assert_eq!(status, 200);
     assert!(rrd.starts_with(b"RRF2"), "a Rerun file");
@@ -312,4 +312,25 @@ async fn security_headers_on_the_page_and_the_api() {
     }
     let (status, _, _) = call(&app, "GET", "/", None, "").await;
     assert_eq!(status, 200, "the page's shell needs no token");
+}
+
+/// The viewer's page needs a credential when a token is in force (its signed link from a
+/// result, or the Bearer header); its code (script, wasm) is public like the page's own.
+#[tokio::test]
+async fn the_viewer_page_needs_a_credential() {
+    let (app, _dir) = protected();
+    assert_eq!(call(&app, "GET", "/viewer/", None, "").await.0, 401);
+    assert_eq!(call(&app, "GET", "/viewer/", Some(READ), "").await.0, 200);
+    assert_eq!(call(&app, "GET", "/viewer/re_viewer.js", None, "").await.0, 200);
+    let mut req: Value = serde_json::from_str(include_str!("../examples/matched.json")).unwrap();
+    req["simulation"]["horizon"] = json!(0.5);
+    let (_, _, body) = call(&app, "POST", "/api/simulate", Some(FULL), &req.to_string()).await;
+    let result: Value = serde_json::from_slice(&body).unwrap();
+    let viewer = result["viewer_signed_url"].as_str().expect("a signed viewer link");
+    let rrd = result["recording_signed_url"].as_str().unwrap();
+    assert!(rrd.contains(".rrd?expires="), "{rrd}");
+    // The page appends the recording's URL to the signed viewer link.
+    let link = format!("{viewer}&url=http%3A%2F%2Fhost{}", rrd.replace('?', "%3F").replace('&', "%26"));
+    assert_eq!(call(&app, "GET", &link, None, "").await.0, 200);
+    assert_eq!(call(&app, "GET", "/viewer/?expires=1&sig=00", None, "").await.0, 401);
 }

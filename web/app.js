@@ -715,6 +715,15 @@ function setDownloads(recording, doc) {
   const rrd = $('#download-rrd');
   // A plain link cannot send the token: with one in force the result carries a signed link.
   if (recording && doc?.recording_signed_url) recording = doc.recording_signed_url;
+  const viewer = $('#open-viewer');
+  if (recording) {
+    // The Rerun web viewer opens absolute URLs whose path ends in .rrd; with a token in force
+    // both the recording and the viewer's page come as signed links.
+    const rrdUrl = new URL(doc?.recording_signed_url || `${recording}.rrd`, window.location.origin).href;
+    const page = doc?.viewer_signed_url || '/viewer/';
+    viewer.href = `${page}${page.includes('?') ? '&' : '?'}url=${encodeURIComponent(rrdUrl)}`;
+    viewer.hidden = false;
+  } else viewer.hidden = true;
   if (recording) {
     rrd.href = recording;
     rrd.setAttribute('download', `ftsmc-${recording.split('?')[0].split('/').pop()}.rrd`);

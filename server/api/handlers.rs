@@ -184,7 +184,8 @@ fn run_simulation(
 }
 
 /// With a token in force, a result document's recording also gets a short-lived signed link
-/// (`recording_signed_url`, [`super::auth::Access::sign`]), made fresh for each response: the
+/// (`recording_signed_url`, to its `.rrd` path, [`super::auth::Access::sign`]) and so does the
+/// viewer's page (`viewer_signed_url`), made fresh for each response: the
 /// page's download link (a plain `<a href>`, which cannot send the Bearer header) and any link
 /// a user shares then carry no token. `text` holds `"recording_id":"<id>"` (from
 /// [`run_simulation`]); without a token the text is returned as it is.
@@ -194,12 +195,16 @@ fn with_signed_recording(state: &AppState, text: String) -> String {
     let id_start = at + KEY.len();
     let Some(id_len) = text[id_start..].find('"') else { return text };
     let id = &text[id_start..id_start + id_len];
-    let Some(link) = state.access().sign(&format!("/api/recordings/{id}"), super::auth::SIGNED_LINK_TTL) else {
+    // The `.rrd` form of the path: the Rerun web viewer opens only URLs ending in `.rrd`.
+    let ttl = super::auth::SIGNED_LINK_TTL;
+    let (Some(link), Some(viewer)) =
+        (state.access().sign(&format!("/api/recordings/{id}.rrd"), ttl), state.access().sign("/viewer/", ttl))
+    else {
         return text;
     };
-    let mut out = String::with_capacity(text.len() + link.len() + 32);
+    let mut out = String::with_capacity(text.len() + link.len() + viewer.len() + 64);
     out.push_str(&text[..at]);
-    out.push_str(&format!("\"recording_signed_url\":\"{link}\","));
+    out.push_str(&format!("\"recording_signed_url\":\"{link}\",\"viewer_signed_url\":\"{viewer}\","));
     out.push_str(&text[at..]);
     out
 }
@@ -792,7 +797,8 @@ pub(super) async fn recording(
     request: Request,
 ) -> Result<Response, ApiError> {
     let not_found = || ApiError::not_found(format!("recording {id}"));
-    let path = state.recordings().find(&id).ok_or_else(not_found)?;
+    // `/api/recordings/{id}.rrd` is the same file (the web viewer opens only `.rrd` URLs).
+    let path = state.recordings().find(id.strip_suffix(".rrd").unwrap_or(&id)).ok_or_else(not_found)?;
     let response = ServeFile::new(&path)
         .oneshot(request)
         .await

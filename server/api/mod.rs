@@ -32,6 +32,7 @@ mod handlers;
 pub mod jobs;
 pub mod openapi;
 pub mod recordings;
+mod viewer;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -337,7 +338,8 @@ async fn time_limit(State(state): State<AppState>, request: Request, next: Next)
     }
 }
 
-/// The access rule ([`auth`]) on every `/api/…` request, before anything reads its body:
+/// The access rule ([`auth`]) on every `/api/…` request (and the viewer's page), before
+/// anything reads its body:
 /// 401 / 403 problems, logged without the credentials.
 async fn authorize(State(state): State<AppState>, request: Request, next: Next) -> Response {
     let access = state.access();
@@ -423,9 +425,18 @@ pub fn router(state: AppState) -> Router {
         .layer(DefaultBodyLimit::max(limits.max_body_bytes))
         .layer(RequestBodyTimeoutLayer::new(limits.body_timeout))
         .layer(middleware::from_fn_with_state(state.clone(), authorize));
+    // The Rerun web viewer ([`viewer`]): its page behind the access rule, its code public.
+    let viewer_page = Router::new()
+        .route("/viewer/", get(viewer::index))
+        .layer(middleware::from_fn_with_state(state.clone(), authorize));
+    let viewer = Router::new()
+        .route("/viewer", get(viewer::bare))
+        .route("/viewer/{file}", get(viewer::asset))
+        .merge(viewer_page);
     let web = ServeDir::new(&state.0.web_dir).append_index_html_on_directories(true);
     Router::new()
         .nest("/api", api)
+        .merge(viewer)
         .fallback_service(web)
         .layer(middleware::from_fn(security_headers))
         .layer(TraceLayer::new_for_http())

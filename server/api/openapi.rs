@@ -323,7 +323,8 @@ fn schemas() -> Value {
             "warnings": { "type": "array", "items": { "type": "string" } },
             "recording": { "type": "string", "description": "Download URL /api/recordings/{id}" },
             "recording_id": { "type": "string" },
-            "recording_signed_url": { "type": "string", "description": "with a token in force: a signed link to the recording, valid 15 minutes, that needs no token (absent on an open studio)" } } }));
+            "recording_signed_url": { "type": "string", "description": "with a token in force: a signed link to the recording's /api/recordings/{id}.rrd, valid 15 minutes, that needs no token (absent on an open studio)" },
+            "viewer_signed_url": { "type": "string", "description": "with a token in force: a signed link to the web viewer's page /viewer/ (append &url=<absolute recording URL>)" } } }));
     m.insert("AssumptionViolation".into(), json!({ "type": "object", "required": ["assumption", "assumed", "observed", "first_t"],
             "description": "A run breaking one of the proofs' assumptions: e0 (‖e(0)‖ ≤ e0), beta (‖e(t − d)‖ ≤ β‖e(t)‖), epsilon (‖z(t − d)‖ ≤ ε‖z(t)‖), gamma (‖z‖ ≤ γ, Case 2)",
             "properties": { "assumption": { "enum": ["beta", "epsilon", "gamma", "e0"] }, "assumed": num, "observed": num,

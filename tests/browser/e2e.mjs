@@ -14,7 +14,9 @@
 //     axis, scaled to fill the plot area, with one distinct colour per run;
 //   - the transient plot draws ‖x‖/‖x(0)‖ per run with its settling and peak marks and the 2 % band;
 //   - each run's "assumptions broken" cell and the summary's per-assumption counts match the API;
-//   - the recording link downloads a .rrd that starts like a Rerun file;
+//   - the recording link downloads a .rrd that starts like a Rerun file, and "Open in viewer"
+//     opens the studio's own Rerun web viewer (software WebGL) on it: the viewer reports that
+//     recording open with the job's time range (screenshot artifacts/browser-viewer.png);
 //   - the stand-alone delay analysis (classic plant, then Gu's plant) draws what
 //     `POST /api/delay` (fetched here with the same body) says: one row for the exact map and
 //     one per criterion, every interval where its ends lie on the axis read off the tick
@@ -606,8 +608,8 @@ try {
   if (token) {
     // A plain link cannot send the token: the page links the result's signed URL, which
     // names the same recording and carries no token.
-    check(/^\/api\/recordings\/[0-9a-f]{32}\?expires=\d+&sig=[0-9a-f]{64}$/.test(href) && !href.includes(token), `the recording link is a signed link without the token: ${href}`);
-    check(href.split('?')[0] === result.recording, `the signed link names the job's recording (${result.recording})`);
+    check(/^\/api\/recordings\/[0-9a-f]{32}\.rrd\?expires=\d+&sig=[0-9a-f]{64}$/.test(href) && !href.includes(token), `the recording link is a signed link without the token: ${href}`);
+    check(href.split('?')[0] === `${result.recording}.rrd`, `the signed link names the job's recording (${result.recording})`);
   } else {
     check(/^\/api\/recordings\/[0-9a-f]{32}$/.test(href), `the recording link points at ${href}`);
     check(href === result.recording, `the recording link is the job's recording (${result.recording})`);
@@ -618,6 +620,51 @@ try {
   const rrd = fs.readFileSync(saved);
   check(download.suggestedFilename().endsWith('.rrd'), `the download is named ${download.suggestedFilename()}`);
   check(rrd.length > 1000 && rrd.subarray(0, 4).toString('latin1') === 'RRF2', `the downloaded recording has ${rrd.length} bytes and starts with the Rerun magic (${JSON.stringify(rrd.subarray(0, 4).toString('latin1'))})`);
+
+  // "Open in viewer": the studio's own Rerun 0.36.3 web viewer on this job's recording. It
+  // needs WebGL, which this page's browser has switched off (--disable-gpu keeps its
+  // screenshots stable), so a second browser with SwiftShader's software WebGL opens the
+  // link; &renderer=webgl skips the viewer's WebGPU attempt. How the test knows the viewer
+  // loaded the recording (from the 0.36 sources): index.html keeps its wasm-bindgen WebHandle
+  // in a closure, but polls handle.has_panicked() every second, so a wrapper on that prototype
+  // method captures the handle; get_active_recording_id(), get_active_timeline(id) and
+  // get_timeline_time_range(id, timeline) (crates/viewer/re_viewer/src/web.rs) then name the
+  // open recording and its time range, which must span the job's horizon on the "time"
+  // timeline (the recording's, in ns).
+  const viewerHref = await page.getAttribute('#open-viewer', 'href');
+  const viewerUrl = new URL(viewerHref, url);
+  const rrdInViewer = viewerUrl.searchParams.get('url');
+  check(rrdInViewer && new URL(rrdInViewer).pathname === `${result.recording}.rrd`, `"Open in viewer" opens the job's recording (${rrdInViewer})`);
+  if (token) check(!viewerHref.includes(token) && /[?&]sig=[0-9a-f]{64}/.test(viewerHref), `the viewer link is signed and carries no token: ${viewerHref}`);
+  const gl = await chromium.launch({ executablePath, headless: true,
+    args: ['--no-sandbox', '--use-angle=swiftshader', '--enable-unsafe-swiftshader', '--ignore-gpu-blocklist', '--disable-background-networking', '--no-first-run'] });
+  try {
+    const vp = await gl.newPage({ viewport: { width: 1280, height: 800 } });
+    viewerUrl.searchParams.set('renderer', 'webgl');
+    const viewerResp = await vp.goto(viewerUrl.href, { waitUntil: 'load' });
+    check(viewerResp.status() === 200, `the viewer page answers 200 (${viewerResp.status()})`);
+    const wasm = await vp.request.head(new URL('/viewer/re_viewer_bg.wasm', url).href);
+    check(wasm.headers()['content-type'] === 'application/wasm', `the viewer's wasm is served as application/wasm (${wasm.headers()['content-type']})`);
+    await vp.waitForFunction(() => typeof wasm_bindgen !== 'undefined' && wasm_bindgen.WebHandle, null, { timeout: 120_000 });
+    await vp.evaluate(() => {
+      const P = wasm_bindgen.WebHandle.prototype, original = P.has_panicked;
+      P.has_panicked = function () { window.__studioHandle = this; return original.call(this); };
+    });
+    const seen = await (await vp.waitForFunction(() => {
+      const h = window.__studioHandle;
+      if (!h || h.has_panicked()) return null;
+      const id = h.get_active_recording_id();
+      const timeline = id && h.get_active_timeline(id);
+      const range = timeline && h.get_timeline_time_range(id, timeline);
+      return range && range.max > range.min ? { id, timeline, min: Number(range.min), max: Number(range.max) } : null;
+    }, null, { timeout: 180_000, polling: 500 })).jsonValue();
+    const horizonNs = result.settings.end_time * 1e9;
+    check(seen.timeline === 'time' && Math.abs(seen.max - seen.min - horizonNs) <= 1e-6 * horizonNs,
+      `the viewer loaded recording ${seen.id}: timeline "${seen.timeline}" spans ${(seen.max - seen.min) / 1e9} s, the job's horizon ${result.settings.end_time} s`);
+    await vp.screenshot({ path: shot.replace(/\.png$/, '-viewer.png') });
+  } finally {
+    await gl.close();
+  }
 
   // Screenshots: the whole page as the artifact; compared with the references, the form
   // column as the preset and the edits above fill it, and the plots section. (Not the whole
