@@ -42,6 +42,7 @@ pub mod api;
 pub mod examples;
 pub mod record;
 pub mod sim;
+pub mod store;
 
 /// Pure-Rust BLAS/LAPACK entry points (Fortran ABI) that clarabel's SDP support links
 /// against when the `openblas` feature is off.

@@ -8,10 +8,11 @@
 //!   for every write, 403 with the read token — decided before the body is read; the signed
 //!   recording link opens that recording only.
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::net::TcpStream;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+mod common;
+
+use std::process::{Command, Stdio};
+
+use common::{http, serve};
 
 use axum::Router;
 use axum::body::Body;
@@ -21,92 +22,12 @@ use http_body_util::BodyExt;
 use serde_json::{Value, json};
 use tower::ServiceExt;
 
-const BIN: &str = env!("CARGO_BIN_EXE_ftsmc-studio");
+const BIN: &str = common::BIN;
 const FULL: &str = "auth-test-full-token-0123456789abcdef0123";
 const READ: &str = "auth-test-read-token-0123456789abcdef0123";
 
 // ---------------------------------------------------------------------------------------
 // The binary over a real socket.
-
-/// A served binary: its child process and the lines it printed so far.
-struct Served {
-    child: Child,
-    lines: Vec<String>,
-    port: u16,
-}
-
-impl Drop for Served {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// Start `ftsmc-studio serve ARGS` and read its stdout until the "press Ctrl-C" line.
-fn serve(args: &[&str], data: &std::path::Path) -> Served {
-    let mut child = Command::new(BIN)
-        .arg("serve")
-        .args(args)
-        .arg("--data-dir")
-        .arg(data)
-        .env_remove("RUST_LOG")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("the binary starts");
-    let stdout = child.stdout.take().expect("stdout");
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut lines = Vec::new();
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match rx.recv_timeout(left) {
-            Ok(line) => {
-                let done = line.contains("press Ctrl-C");
-                lines.push(line);
-                if done {
-                    break;
-                }
-            }
-            Err(_) => panic!("the studio did not report that it is serving: {lines:?}"),
-        }
-    }
-    let port = lines
-        .iter()
-        .find_map(|l| l.split("serving on http://").nth(1)?.split('/').next()?.rsplit(':').next()?.parse().ok())
-        .unwrap_or_else(|| panic!("no port in {lines:?}"));
-    Served { child, lines, port }
-}
-
-/// One HTTP/1.1 request to 127.0.0.1:port; the status and the body.
-fn http(port: u16, method: &str, path: &str, token: Option<&str>, body: Option<&str>) -> (u16, String) {
-    let mut s = TcpStream::connect(("127.0.0.1", port)).expect("connect");
-    s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
-    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nConnection: close\r\n");
-    if let Some(t) = token {
-        req.push_str(&format!("Authorization: Bearer {t}\r\n"));
-    }
-    let body = body.unwrap_or("");
-    if !body.is_empty() || method == "POST" {
-        req.push_str(&format!("Content-Type: application/json\r\nContent-Length: {}\r\n", body.len()));
-    }
-    req.push_str("\r\n");
-    req.push_str(body);
-    s.write_all(req.as_bytes()).unwrap();
-    let mut out = String::new();
-    let _ = s.read_to_string(&mut out);
-    let status = out.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
-    let body = out.split_once("\r\n\r\n").map(|x| x.1.to_owned()).unwrap_or_default();
-    (status, body)
-}
 
 /// The routes of the OpenAPI document, with `{id}` filled in: `(method, path)`.
 fn routes_of(doc: &Value) -> Vec<(String, String)> {

@@ -1,8 +1,6 @@
 //! The request handlers. Each one validates its input completely (422 with the field path)
 //! before any CPU-heavy work, which then runs on the blocking pool behind the CPU semaphore.
 
-use std::sync::Arc;
-
 use axum::Json;
 use axum::body::Body;
 use axum::extract::{FromRequest, OriginalUri, Path, Request, State};
@@ -61,6 +59,19 @@ impl<T: DeserializeOwned> FromRequest<AppState> for ApiJson<T> {
 
     async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
         Ok(ApiJson(read_json(req, state).await?.0))
+    }
+}
+
+/// A JSON body like [`ApiJson`] plus the body's text (a job's request, kept in the store so
+/// the job can be rerun after a restart).
+pub(super) struct WithBody<T>(pub T, pub String);
+
+impl<T: DeserializeOwned> FromRequest<AppState> for WithBody<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &AppState) -> Result<Self, Self::Rejection> {
+        let (v, bytes) = read_json(req, state).await?;
+        Ok(WithBody(v, String::from_utf8_lossy(&bytes).into_owned()))
     }
 }
 
@@ -143,11 +154,23 @@ fn simulate_request(dto: SimulateRequestDto, limits: &Limits, mode: Mode) -> Res
 /// Simulate, store the recording, and build the result document (JSON text): the
 /// simulator's outcome with `recording` set to the download URL and `recording_id` added.
 /// Runs after the first [`Limits::max_traced_runs`] keep their metrics but no traces.
+/// A simulation's result document and what the store lists about it.
+pub(super) struct SimulationDoc {
+    /// The JSON text.
+    pub text: String,
+    /// The recording's id.
+    pub recording_id: String,
+    /// The design's verdict (`None` without a design).
+    pub valid: Option<bool>,
+    /// History's summary: runs, diverged, outside the theory, reached fraction.
+    pub summary: Value,
+}
+
 fn run_simulation(
     state: &AppState,
     req: &SimulateRequest,
     progress: &(dyn Fn(BatchProgress) + Sync),
-) -> Result<String, ApiError> {
+) -> Result<SimulationDoc, ApiError> {
     let mut outcome = sim::simulate(req, progress)
         .map_err(|e| ApiError::invalid(e.field().unwrap_or("simulation"), e.to_string()))?;
     let bytes = crate::record::rrd_bytes(&outcome)
@@ -180,7 +203,14 @@ fn run_simulation(
     if text.starts_with('{') {
         text.insert_str(1, &format!("\"recording_id\":\"{id}\","));
     }
-    Ok(text)
+    let sm = &outcome.batch.summary;
+    let summary = json!({
+        "runs": sm.runs,
+        "diverged": sm.diverged,
+        "outside_theory": sm.outside_theory,
+        "reached_fraction": sm.reached_fraction,
+    });
+    Ok(SimulationDoc { text, recording_id: id.to_string(), valid: outcome.design.as_ref().map(|d| d.valid), summary })
 }
 
 /// With a token in force, a result document's recording also gets a short-lived signed link
@@ -721,28 +751,43 @@ pub(super) async fn simulate(
 ) -> Result<Response, ApiError> {
     let req = simulate_request(dto, state.limits(), Mode::Sync)?;
     let st = state.clone();
-    let text = on_cpu(&state, move || run_simulation(&st, &req, &|_| {})).await??;
-    Ok(json_text(with_signed_recording(&state, text)))
+    let doc = on_cpu(&state, move || run_simulation(&st, &req, &|_| {})).await??;
+    Ok(json_text(with_signed_recording(&state, doc.text)))
 }
 
 pub(super) async fn create_job(
     State(state): State<AppState>,
-    ApiJson(dto): ApiJson<SimulateRequestDto>,
+    WithBody(dto, body): WithBody<SimulateRequestDto>,
 ) -> Result<Response, ApiError> {
     let req = simulate_request(dto, state.limits(), Mode::Job)?;
+    submit_job(&state, req, &body)
+}
+
+/// Queue `req` as a job (its request text `body` kept in the store), run it on a CPU slot in
+/// the batch pool, and answer 202 with its URLs. The store follows the job: queued, running,
+/// then succeeded (result, recording, verdict) or failed (the problem), each one transaction.
+fn submit_job(state: &AppState, req: SimulateRequest, body: &str) -> Result<Response, ApiError> {
     let job = state.jobs().create(req.simulation.total_runs())?;
     let status = job.status();
+    let store_err = |e: crate::store::StoreError| ApiError::Internal(e.to_string());
+    state
+        .store()
+        .insert_job(job.id(), req.design.name.as_deref(), body, status.total_runs, status.created_at)
+        .map_err(store_err)?;
     let st = state.clone();
     let runner = job.clone();
     tokio::spawn(async move {
         let permit = match st.cpu().acquire_owned().await {
             Ok(p) => p,
             Err(_) => {
-                runner.fail(&ApiError::Internal("the CPU semaphore was closed".into()));
+                fail_job(&st, &runner, &ApiError::Internal("the CPU semaphore was closed".into()));
                 return;
             }
         };
         runner.set_running();
+        if let Err(e) = st.store().set_running(runner.id()) {
+            tracing::warn!(job = runner.id(), error = %e, "cannot record that the job runs");
+        }
         let worker = runner.clone();
         let st2 = st.clone();
         let result = tokio::task::spawn_blocking(move || {
@@ -752,9 +797,24 @@ pub(super) async fn create_job(
         })
         .await;
         match result {
-            Ok(Ok(value)) => runner.succeed(value),
-            Ok(Err(e)) => runner.fail(&e),
-            Err(e) => runner.fail(&ApiError::Internal(format!("the job's worker failed: {e}"))),
+            Ok(Ok(doc)) => {
+                let stored =
+                    st.store().finish_job(runner.id(), &doc.text, Some(&doc.recording_id), doc.valid, &doc.summary);
+                if let Err(e) = stored {
+                    tracing::error!(job = runner.id(), error = %e, "cannot store the job's result");
+                }
+                match st.store().retain_finished_jobs(st.limits().max_finished_jobs) {
+                    Ok(dropped) => {
+                        for rec in dropped.into_iter().flatten() {
+                            st.recordings().delete(&rec);
+                        }
+                    }
+                    Err(e) => tracing::warn!(error = %e, "cannot apply the retention of finished jobs"),
+                }
+                runner.succeed(doc.text);
+            }
+            Ok(Err(e)) => fail_job(&st, &runner, &e),
+            Err(e) => fail_job(&st, &runner, &ApiError::Internal(format!("the job's worker failed: {e}"))),
         }
     });
     let location = format!("/api/jobs/{}", job.id());
@@ -767,6 +827,8 @@ pub(super) async fn create_job(
         // event stream's URL is a signed link.
         "events_url": state.access().sign(&format!("{location}/events"), super::auth::SIGNED_LINK_TTL)
             .unwrap_or_else(|| format!("{location}/events")),
+        "restart_url": format!("{location}/restart"),
+        "history_url": format!("/api/history/{}", job.id()),
     });
     let mut response = (StatusCode::ACCEPTED, Json(body)).into_response();
     if let Ok(v) = HeaderValue::from_str(&location) {
@@ -775,17 +837,150 @@ pub(super) async fn create_job(
     Ok(response)
 }
 
-fn find_job(state: &AppState, id: &str) -> Result<Arc<jobs::Job>, ApiError> {
-    state.jobs().get(id).ok_or_else(|| ApiError::not_found(format!("job {id}")))
+fn fail_job(state: &AppState, job: &jobs::Job, e: &ApiError) {
+    let problem = serde_json::to_string(&e.problem()).unwrap_or_else(|_| "{}".into());
+    if let Err(err) = state.store().fail_job(job.id(), &problem) {
+        tracing::error!(job = job.id(), error = %err, "cannot store the job's failure");
+    }
+    job.fail(e);
 }
 
+/// `POST /api/jobs/{id}/restart`: the stored request of a finished (or interrupted) job,
+/// submitted again as a new job.
+pub(super) async fn restart_job(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let item = stored(&state, &id)?
+        .filter(|i| i.item.kind == "job")
+        .ok_or_else(|| ApiError::not_found(format!("job {id}")))?;
+    if !matches!(item.item.state.as_str(), "succeeded" | "failed") {
+        return Err(ApiError::invalid(
+            "id",
+            format!("job {id} is {}: only a finished job can be restarted", item.item.state),
+        ));
+    }
+    let dto: SimulateRequestDto = serde_json::from_str(&item.request)
+        .map_err(|e| ApiError::Internal(format!("the stored request of job {id} does not parse: {e}")))?;
+    let req = simulate_request(dto, state.limits(), Mode::Job)?;
+    submit_job(&state, req, &item.request)
+}
+
+/// A stored item by a client's id (`None` when malformed or unknown).
+fn stored(state: &AppState, id: &str) -> Result<Option<crate::store::StoredItem>, ApiError> {
+    if super::recordings::parse_hex128(id).is_none() {
+        return Ok(None);
+    }
+    state.store().get(id).map_err(|e| ApiError::Internal(e.to_string()))
+}
+
+/// A stored job's status document, as `GET /api/jobs/{id}` gives a live one.
+fn stored_status(item: &crate::store::StoredItem) -> String {
+    let mut v = json!({
+        "id": item.item.id,
+        "state": item.item.state,
+        "done_runs": if item.item.state == "succeeded" { item.total_runs } else { item.done_runs },
+        "total_runs": item.total_runs,
+        "progress": if item.item.state == "succeeded" { 1.0 } else if item.total_runs > 0 { item.done_runs as f64 / item.total_runs as f64 } else { 0.0 },
+        "created_at": item.item.created_at,
+        "from_store": true,
+    });
+    if let (Some(t), Some(obj)) = (item.finished_at, v.as_object_mut()) {
+        obj.insert("finished_at".into(), json!(t));
+        if let Some(err) = item.error.as_deref().and_then(|e| serde_json::from_str::<Value>(e).ok()) {
+            obj.insert("error".into(), err);
+        }
+    }
+    let mut text = v.to_string();
+    if let Some(result) = &item.result {
+        text.pop();
+        text.push_str(",\"result\":");
+        text.push_str(result);
+        text.push('}');
+    }
+    text
+}
+
+/// `GET /api/jobs/{id}`: a live job from the registry, else a finished one from the store
+/// (after a restart; `from_store: true`).
 pub(super) async fn job_status(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    Ok(json_text(with_signed_recording(&state, find_job(&state, &id)?.status().to_json())))
+    if let Some(job) = state.jobs().get(&id) {
+        return Ok(json_text(with_signed_recording(&state, job.status().to_json())));
+    }
+    let item = stored(&state, &id)?
+        .filter(|i| i.item.kind == "job")
+        .ok_or_else(|| ApiError::not_found(format!("job {id}")))?;
+    Ok(json_text(with_signed_recording(&state, stored_status(&item))))
 }
 
+/// `GET /api/jobs/{id}/events`: a live job's stream, or a stored job's final event.
 pub(super) async fn job_events(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
-    let job = find_job(&state, &id)?;
-    Ok(jobs::events(&job).into_response())
+    if let Some(job) = state.jobs().get(&id) {
+        return Ok(jobs::events(&job).into_response());
+    }
+    let item = stored(&state, &id)?
+        .filter(|i| i.item.kind == "job")
+        .ok_or_else(|| ApiError::not_found(format!("job {id}")))?;
+    Ok(jobs::final_event(item.item.state == "succeeded", stored_status(&item)).into_response())
+}
+
+// ---------------------------------------------------------------------------------------
+// History.
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct HistoryQuery {
+    kind: Option<String>,
+    limit: Option<usize>,
+    before: Option<f64>,
+}
+
+/// `GET /api/history?kind=&limit=&before=`: newest first.
+pub(super) async fn history(
+    State(state): State<AppState>,
+    query: Result<axum::extract::Query<HistoryQuery>, axum::extract::rejection::QueryRejection>,
+) -> Result<Response, ApiError> {
+    let axum::extract::Query(q) = query.map_err(|e| ApiError::invalid("query", e.body_text()))?;
+    if let Some(k) = q.kind.as_deref().filter(|k| !matches!(*k, "job" | "design")) {
+        return Err(ApiError::invalid("kind", format!("kind must be \"job\" or \"design\", got {k:?}")));
+    }
+    let limit = q.limit.unwrap_or(50).clamp(1, 500);
+    let (items, more) =
+        state.store().history(q.kind.as_deref(), limit, q.before).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let next = if more { items.last().map(|i| i.created_at) } else { None };
+    Ok(Json(json!({ "items": items, "next_before": next })).into_response())
+}
+
+/// `GET /api/history/{id}`: the request and the result of one item.
+pub(super) async fn history_item(State(state): State<AppState>, Path(id): Path<String>) -> Result<Response, ApiError> {
+    let item = stored(&state, &id)?.ok_or_else(|| ApiError::not_found(format!("history item {id}")))?;
+    let mut text = serde_json::to_string(&item.item).map_err(|e| ApiError::Internal(e.to_string()))?;
+    text.pop();
+    text.push_str(",\"request\":");
+    text.push_str(&item.request);
+    for (key, v) in [("result", &item.result), ("error", &item.error)] {
+        if let Some(v) = v {
+            text.push_str(&format!(",\"{key}\":"));
+            text.push_str(v);
+        }
+    }
+    text.push('}');
+    Ok(json_text(with_signed_recording(&state, text)))
+}
+
+/// `DELETE /api/history/{id}`: the item and its recording (a running job cannot be deleted).
+pub(super) async fn delete_history_item(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Response, ApiError> {
+    if state.jobs().get(&id).is_some_and(|j| !j.status().state.is_terminal()) {
+        return Err(ApiError::invalid("id", format!("job {id} is still queued or running")));
+    }
+    if super::recordings::parse_hex128(&id).is_none() {
+        return Err(ApiError::not_found(format!("history item {id}")));
+    }
+    let rec = state.store().delete(&id).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let Some(rec) = rec else { return Err(ApiError::not_found(format!("history item {id}"))) };
+    let recording_deleted = rec.as_deref().is_some_and(|r| state.recordings().delete(r));
+    state.jobs().forget(&id);
+    Ok(Json(json!({ "deleted": id, "recording_deleted": recording_deleted })).into_response())
 }
 
 // ---------------------------------------------------------------------------------------

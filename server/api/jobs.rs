@@ -244,6 +244,12 @@ impl JobRegistry {
         jobs.iter().find(|j| j.id == raw_id).cloned()
     }
 
+    /// Forget a finished job (history's delete).
+    pub fn forget(&self, raw_id: &str) {
+        let mut jobs = self.jobs.lock().unwrap_or_else(PoisonError::into_inner);
+        jobs.retain(|j| j.id != raw_id || !j.tx.borrow().state.is_terminal());
+    }
+
     /// (queued, running) counts.
     pub fn counts(&self) -> (usize, usize) {
         let jobs = self.jobs.lock().unwrap_or_else(PoisonError::into_inner);
@@ -290,6 +296,13 @@ pub fn events(job: &Job) -> Sse<impl Stream<Item = Result<Event, Infallible>> + 
         Some((Ok(ev), (rx, seq + 1, terminal)))
     });
     Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(15)))
+}
+
+/// The stream of a job known only from the store (finished before a restart): its one final
+/// `done` or `failed` event.
+pub fn final_event(succeeded: bool, status_json: String) -> Sse<impl Stream<Item = Result<Event, Infallible>> + use<>> {
+    let ev = Event::default().event(if succeeded { "done" } else { "failed" }).id("0").data(status_json);
+    Sse::new(futures_util::stream::iter([Ok(ev)]))
 }
 
 #[cfg(test)]

@@ -13,6 +13,9 @@
 //! | GET  | `/api/jobs/{id}` | job state, progress fraction, result |
 //! | GET  | `/api/jobs/{id}/events` | server-sent progress events, then a final event |
 //! | GET  | `/api/recordings/{id}` | a Rerun `.rrd` recording (attachment) |
+//! | POST | `/api/jobs/{id}/restart` | run a stored job's request again (a new job, 202) |
+//! | GET  | `/api/history` | kept designs and jobs, newest first (`?kind=&limit=&before=`) |
+//! | GET / DELETE | `/api/history/{id}` | one item's request and result / delete it and its recording |
 //! | GET  | `/api/openapi.json` | OpenAPI 3.1 description of all of the above |
 //!
 //! Everything else is served from the `web/` directory ([`tower_http::services::ServeDir`]).
@@ -71,6 +74,10 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("get", "/api/jobs/{id}"),
     ("get", "/api/jobs/{id}/events"),
     ("get", "/api/recordings/{id}"),
+    ("post", "/api/jobs/{id}/restart"),
+    ("get", "/api/history"),
+    ("get", "/api/history/{id}"),
+    ("delete", "/api/history/{id}"),
 ];
 
 /// The server's limits. Every field has a documented default ([`Limits::default`]).
@@ -196,6 +203,7 @@ struct Inner {
     examples: Vec<ExampleEntry>,
     web_dir: PathBuf,
     access: Access,
+    store: crate::store::Store,
     started: Instant,
 }
 
@@ -214,7 +222,18 @@ impl AppState {
         access: Access,
     ) -> std::io::Result<Self> {
         let data_dir = data_dir.into();
+        std::fs::create_dir_all(&data_dir)?;
         let recordings = RecordingStore::open(data_dir.join("recordings"), limits.recordings)?;
+        // The store refuses a file that is not its own, naming it (never overwrites it).
+        let (store, interrupted) =
+            crate::store::Store::open(&data_dir.join("studio.db")).map_err(|e| std::io::Error::other(e.to_string()))?;
+        if !interrupted.is_empty() {
+            tracing::warn!(
+                jobs = interrupted.len(),
+                "jobs left unfinished by the previous run are marked failed: {}",
+                crate::store::INTERRUPTED
+            );
+        }
         let examples = crate::examples::EXAMPLES
             .iter()
             .filter_map(|e| match serde_json::from_str(e.json) {
@@ -236,6 +255,7 @@ impl AppState {
             examples,
             web_dir: web_dir.into(),
             access,
+            store,
             started: Instant::now(),
         })))
     }
@@ -243,6 +263,11 @@ impl AppState {
     /// From a [`ServeConfig`], under the access rule `access` (see [`Access::decide`]).
     pub fn from_config(config: &ServeConfig, access: Access) -> std::io::Result<Self> {
         Self::with_access(&config.data_dir, &config.web_dir, config.limits.clone(), access)
+    }
+
+    /// The store (`DATA_DIR/studio.db`).
+    pub fn store(&self) -> &crate::store::Store {
+        &self.0.store
     }
 
     /// The access rule in force.
@@ -418,6 +443,9 @@ pub fn router(state: AppState) -> Router {
         .route("/jobs", post(handlers::create_job))
         .route("/jobs/{id}", get(handlers::job_status))
         .route("/jobs/{id}/events", get(handlers::job_events))
+        .route("/jobs/{id}/restart", post(handlers::restart_job))
+        .route("/history", get(handlers::history))
+        .route("/history/{id}", get(handlers::history_item).delete(handlers::delete_history_item))
         .route("/recordings/{id}", get(handlers::recording))
         .fallback(handlers::api_not_found)
         .method_not_allowed_fallback(handlers::method_not_allowed)

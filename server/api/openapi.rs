@@ -58,6 +58,7 @@ fn id_param(what: &str) -> Value {
 }
 
 fn paths() -> Value {
+    let num = json!({ "type": "number" });
     let mut m = serde_json::Map::new();
     m.insert(
         "/api/health".into(),
@@ -126,6 +127,33 @@ fn paths() -> Value {
             "parameters": id_param("Job"),
             "responses": with_errors(json!({ "200": { "description": "An event stream",
                 "content": { "text/event-stream": { "schema": { "type": "string" } } } } }), &[404]) } }));
+    m.insert("/api/jobs/{id}/restart".into(), json!({ "post": {
+            "operationId": "restartJob", "summary": "Run a finished (or interrupted) job's stored request again, as a new job",
+            "description": "Jobs survive a restart in DATA_DIR/studio.db; one still queued or running when the studio stopped comes back failed (\"interrupted by a restart\") and is rerun with this call.",
+            "parameters": id_param("Job"),
+            "responses": with_errors(json!({ "202": { "description": "The new job",
+                "content": { "application/json": { "schema": { "$ref": "#/components/schemas/JobCreated" } } } } }), &[404, 422, 429]) } }));
+    m.insert("/api/history".into(), json!({ "get": {
+            "operationId": "history", "summary": "Kept designs and jobs, newest first",
+            "parameters": [
+                { "name": "kind", "in": "query", "required": false, "schema": { "enum": ["job", "design"] } },
+                { "name": "limit", "in": "query", "required": false, "schema": { "type": "integer", "minimum": 1, "maximum": 500, "default": 50 } },
+                { "name": "before", "in": "query", "required": false, "schema": { "type": "number" }, "description": "created_at bound (exclusive): next_before of the previous page" } ],
+            "responses": with_errors(json!({ "200": { "description": "{items: [{id, kind, name, created_at, state, valid, summary}], next_before}",
+                "content": { "application/json": { "schema": { "type": "object", "required": ["items", "next_before"], "properties": {
+                    "items": { "type": "array", "items": { "type": "object", "required": ["id", "kind", "created_at", "state"], "properties": {
+                        "id": { "type": "string" }, "kind": { "enum": ["job", "design"] }, "name": { "type": ["string", "null"] },
+                        "created_at": num, "state": { "type": "string" }, "valid": { "type": ["boolean", "null"] }, "summary": {} } } },
+                    "next_before": { "type": ["number", "null"] } } } } } } }), &[422]) } }));
+    m.insert("/api/history/{id}".into(), json!({
+        "get": { "operationId": "historyItem", "summary": "One kept design or job: its request and result (or error)",
+            "parameters": id_param("Item"),
+            "responses": with_errors(json!({ "200": { "description": "{id, kind, name, created_at, state, valid, summary, request, result?, error?}",
+                "content": { "application/json": { "schema": { "type": "object", "additionalProperties": true } } } } }), &[404]) },
+        "delete": { "operationId": "deleteHistoryItem", "summary": "Delete a kept design or a finished job, and its recording",
+            "parameters": id_param("Item"),
+            "responses": with_errors(json!({ "200": { "description": "{deleted, recording_deleted}",
+                "content": { "application/json": { "schema": { "type": "object", "properties": { "deleted": { "type": "string" }, "recording_deleted": { "type": "boolean" } } } } } } }), &[404, 422]) } }));
     m.insert("/api/recordings/{id}".into(), json!({ "get": {
             "operationId": "recording", "summary": "Download a Rerun recording (.rrd, for the Rerun viewer 0.36)",
             "parameters": id_param("Recording"),

@@ -133,6 +133,11 @@ impl RecordingStore {
         path.is_file().then_some(path)
     }
 
+    /// Delete a recording (history's delete); whether there was one.
+    pub fn delete(&self, raw_id: &str) -> bool {
+        self.find(raw_id).is_some_and(|p| std::fs::remove_file(p).is_ok())
+    }
+
     /// Write a new recording: `write` is given a temporary path in the recording directory
     /// and must create the file there; it is then renamed to its final name and retention is
     /// enforced. Returns the new id.
