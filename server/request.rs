@@ -334,6 +334,10 @@ pub struct DesignRequestDto<S = serde_json::Value> {
     /// rule for `Option` fields; no `default` attribute, which would ask `S: Default`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub simulation: Option<S>,
+    /// `POST /api/design` keeps the request and its report in the store's history when true
+    /// (the page sets it); jobs are always kept. Default false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub keep: bool,
 }
 
 /// A checked design request.

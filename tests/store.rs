@@ -187,3 +187,34 @@ fn readers_never_see_a_torn_job() {
     }
     assert!(reads >= ids.len());
 }
+
+/// `keep: true` on a design keeps it: the response names it, history lists it as a design
+/// with its verdict and gains, and its item holds the request and the report.
+#[test]
+fn a_kept_design_is_in_the_history() {
+    let data = tempfile::tempdir().unwrap();
+    let s = serve(&["--addr", "127.0.0.1:0"], data.path());
+    let mut req: Value = serde_json::from_str(include_str!("../examples/matched.json")).unwrap();
+    req.as_object_mut().unwrap().remove("simulation");
+    let (code, plain) = http(s.port, "POST", "/api/design", None, Some(&req.to_string()));
+    assert_eq!(code, 200);
+    assert!(serde_json::from_str::<Value>(&plain).unwrap().get("design_id").is_none(), "not kept without keep");
+    req["keep"] = json!(true);
+    let (code, body) = http(s.port, "POST", "/api/design", None, Some(&req.to_string()));
+    assert_eq!(code, 200, "{body}");
+    let report: Value = serde_json::from_str(&body).unwrap();
+    let id = report["design_id"].as_str().expect("design_id").to_owned();
+    let (_, h) = http(s.port, "GET", "/api/history?kind=design", None, None);
+    let h: Value = serde_json::from_str(&h).unwrap();
+    assert_eq!(h["items"].as_array().unwrap().len(), 1);
+    assert_eq!(h["items"][0]["id"], id.as_str());
+    assert_eq!(h["items"][0]["valid"], true);
+    assert_eq!(h["items"][0]["summary"]["gains"][0], report["gains"]["k1"]);
+    let (_, item) = http(s.port, "GET", &format!("/api/history/{id}"), None, None);
+    let item: Value = serde_json::from_str(&item).unwrap();
+    assert_eq!(item["kind"], "design");
+    assert_eq!(item["request"]["plant"]["A"], req["plant"]["A"]);
+    assert_eq!(item["result"]["gains"], report["gains"]);
+    let (code, _) = http(s.port, "POST", "/api/surfaces", None, Some(&req.to_string()));
+    assert_eq!(code, 422, "keep is for designs");
+}

@@ -371,26 +371,73 @@ async fn design_request<T: Serialize + Send + 'static>(
     key: String,
     compute: fn(&DesignRequest) -> Result<T, crate::design::DesignError>,
 ) -> Result<Response, ApiError> {
+    Ok(Json(design_value(&state, dto, key, compute).await?).into_response())
+}
+
+/// The response document of a design request (the cache's copy on a hit).
+async fn design_value<T: Serialize + Send + 'static>(
+    state: &AppState,
+    dto: DesignRequestDto,
+    key: String,
+    compute: fn(&DesignRequest) -> Result<T, crate::design::DesignError>,
+) -> Result<Value, ApiError> {
     if let Some(hit) = state.cache().get(&key) {
-        return Ok(Json(hit).into_response());
+        return Ok(hit);
     }
     let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
-    let out = on_cpu(&state, move || compute(&req)).await??;
-    cache_and_respond(&state, key, &out)
+    let out = on_cpu(state, move || compute(&req)).await??;
+    let value = serde_json::to_value(&out).map_err(|e| ApiError::Internal(format!("serialising a response: {e}")))?;
+    Ok(state.cache().insert(key, value))
 }
 
 pub(super) async fn surfaces(
     State(state): State<AppState>,
     Keyed(dto, key): Keyed<DesignRequestDto>,
 ) -> Result<Response, ApiError> {
+    if dto.keep {
+        return Err(ApiError::invalid(
+            "keep",
+            "keep: true keeps a design (POST /api/design); a set of surfaces is not kept",
+        ));
+    }
     design_request(state, dto, key, crate::surfaces::surfaces).await
 }
 
+/// `POST /api/design`; with `keep: true` the request and the report go to the store's history
+/// and the response carries their `design_id`.
 pub(super) async fn design(
     State(state): State<AppState>,
     Keyed(dto, key): Keyed<DesignRequestDto>,
 ) -> Result<Response, ApiError> {
-    design_request(state, dto, key, crate::design::design).await
+    if !dto.keep {
+        return design_request(state, dto, key, crate::design::design).await;
+    }
+    let name = dto.name.clone();
+    let request =
+        serde_json::to_string(&dto).map_err(|e| ApiError::Internal(format!("serialising the request: {e}")))?;
+    let mut report = design_value(&state, dto, key, crate::design::design).await?;
+    let id = super::recordings::random_bytes()
+        .map_err(|e| ApiError::Internal(e.to_string()))?
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect::<String>();
+    let valid = report["valid"].as_bool().unwrap_or(false);
+    let g = &report["gains"];
+    let summary = json!({
+        "case": report["case"]["case"],
+        "route": report["surface"]["route"],
+        "gains": [g["k1"], g["k2"], g["k3"], g["k4"]],
+        "observer_rate": report["observer"]["rate"],
+    });
+    let stored_report = report.to_string();
+    state
+        .store()
+        .insert_design(&id, name.as_deref(), &request, &stored_report, valid, &summary)
+        .map_err(|e| ApiError::Internal(e.to_string()))?;
+    if let Some(obj) = report.as_object_mut() {
+        obj.insert("design_id".into(), json!(id));
+    }
+    Ok(Json(report).into_response())
 }
 
 // ---------------------------------------------------------------------------------------

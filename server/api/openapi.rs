@@ -208,7 +208,8 @@ fn schemas() -> Value {
             "case": { "enum": ["auto", "matched", "mismatched"], "default": "auto" },
             "gain_rule": { "enum": ["derived", "paper"], "default": "derived" },
             "options": { "$ref": "#/components/schemas/Options" },
-            "simulation": { "description": "Ignored by /api/design and /api/check; required by /api/simulate and /api/jobs", "$ref": "#/components/schemas/Simulation" } } }));
+            "simulation": { "description": "Ignored by /api/design and /api/check; required by /api/simulate and /api/jobs", "$ref": "#/components/schemas/Simulation" },
+            "keep": { "type": "boolean", "default": false, "description": "POST /api/design: keep the request and its report in the history (the response then has design_id); jobs are always kept; 422 on /api/surfaces" } } }));
     m.insert("CheckRequest".into(), json!({ "type": "object", "required": ["plant"], "properties": { "plant": { "$ref": "#/components/schemas/Plant" } } }));
     m.insert("AssumptionCheck".into(), json!({ "type": "object", "required": ["id", "ok", "detail"], "properties": {
             "id": { "type": "string" }, "ok": { "type": "boolean" }, "detail": { "type": "string" }, "margin": opt_num } }));
