@@ -357,7 +357,8 @@ async function doDesign() {
   busy(true);
   try {
     const req = buildDesign();
-    const report = await api('POST', '/api/design', req);
+    // Every design made on the page is kept in the history (jobs always are).
+    const report = await api('POST', '/api/design', { ...req, keep: true });
     resetResults();
     renderDesign(report, req.plant?.delay?.max);
     setDownloads(null, report);
@@ -460,6 +461,8 @@ async function doSimulate() {
     resetResults();
     renderOutcome(status.result, req.plant?.delay?.max);
     progress(1, `done: ${status.total_runs} runs in ${fmt(status.elapsed_secs, 3)} s`);
+    // The result's address: a refresh (or a shared link, with a token) reopens it.
+    history.replaceState(history.state, '', `#/job/${created.id}`);
   } catch (p) {
     $('#progress-wrap').hidden = true;
     showProblem(p);
@@ -1239,8 +1242,81 @@ async function loadHealth() {
   }
 }
 
+// ---------------------------------------------------------------------------------------
+// History (GET /api/history): reopen a design or a job, pin a design, delete.
+
+let historyBefore = null;
+
+async function loadHistory(more = false) {
+  try {
+    const q = new URLSearchParams({ limit: '20' });
+    if (more && historyBefore !== null) q.set('before', String(historyBefore));
+    const page = await api('GET', `/api/history?${q}`);
+    const tb = $('#history-table tbody');
+    if (!more) tb.replaceChildren();
+    for (const it of page.items) {
+      const s = it.summary || {};
+      const what = it.kind === 'job'
+        ? (s.runs !== undefined ? `${s.runs} runs, ${s.outside_theory} outside theory, ${s.diverged} diverged` : '')
+        : (s.gains ? `k = ${s.gains.map(g => fmt(g, 3)).join(', ')}; λ = ${fmt(s.observer_rate)}` : '');
+      const open = el('button', { type: 'button', class: 'small history-open' }, 'Open');
+      open.addEventListener('click', () => openHistory(it));
+      const cells = [open];
+      if (it.kind === 'design') {
+        const pin = el('button', { type: 'button', class: 'small history-pin' }, 'Pin');
+        pin.addEventListener('click', () => pinFromHistory(it.id));
+        cells.push(pin);
+      }
+      const del = el('button', { type: 'button', class: 'small history-delete' }, 'Delete');
+      del.addEventListener('click', async () => { try { await api('DELETE', `/api/history/${it.id}`); loadHistory(); } catch (p) { showProblem(p); } });
+      cells.push(del);
+      tb.append(el('tr', { 'data-id': it.id, 'data-kind': it.kind },
+        el('td', {}, new Date(it.created_at * 1000).toLocaleString()), el('td', {}, it.kind), el('td', {}, it.name || ''),
+        el('td', {}, it.state), el('td', {}, fmt(it.valid)), el('td', {}, what), el('td', {}, ...cells)));
+    }
+    historyBefore = page.next_before;
+    $('#history-more').hidden = page.next_before === null;
+    $('#sec-history').hidden = false;
+  } catch (p) { showProblem(p); }
+}
+
+async function openHistory(it) {
+  try {
+    const item = await api('GET', `/api/history/${it.id}`);
+    fillForm(item.request);
+    resetResults();
+    if (item.kind === 'design') {
+      renderDesign(item.result, item.request.plant?.delay?.max);
+      setDownloads(null, item.result);
+      history.replaceState(history.state, '', `#/design/${it.id}`);
+    } else if (item.result) {
+      renderOutcome(item.result, item.request.plant?.delay?.max);
+      history.replaceState(history.state, '', `#/job/${it.id}`);
+    } else {
+      renderVerdict(false, `Job ${it.id.slice(0, 8)} ${item.state}${item.error ? ': ' + item.error.detail : ''}`, []);
+    }
+  } catch (p) { showProblem(p); }
+}
+
+async function pinFromHistory(id) {
+  try {
+    const item = await api('GET', `/api/history/${id}`);
+    pinnedDesign = { report: item.result, label: designLabel(item.result) };
+    renderCompare();
+  } catch (p) { showProblem(p); }
+}
+
+// `#/job/{id}` or `#/design/{id}` in the address: reopen that result (after a refresh).
+async function openFromAddress() {
+  const m = /^#\/(job|design)\/([0-9a-f]{32})$/.exec(window.location.hash);
+  if (!m) return;
+  await openHistory({ id: m[2], kind: m[1] });
+}
+
 async function init() {
   takeTokenFromAddress();
+  $('#btn-history').addEventListener('click', () => loadHistory());
+  $('#history-more').addEventListener('click', () => loadHistory(true));
   $('#token-form').addEventListener('submit', ev => {
     ev.preventDefault();
     const t = $('#token-input').value.trim();
@@ -1285,6 +1361,7 @@ async function init() {
       fillForm(examples[0].request);
     } else fillForm({});
   } catch (p) { fillForm({}); showProblem(p); }
+  await openFromAddress();
   document.body.dataset.ready = 'true';
 }
 

@@ -765,6 +765,25 @@ try {
   check(cmp['F'] && cmp['F'][0] !== cmp['F'][1], `the two columns are different surfaces (${JSON.stringify(cmp['F'])})`);
   check(Object.keys(cmp).some(r => r.startsWith('certified delay')), `the comparison has certified-delay rows (${Object.keys(cmp).join('; ')})`);
 
+  // History: the job and the page's designs are kept; the result's address (#/job/{id})
+  // survives a reload, which reopens the job's result from the store.
+  const [histResp] = await Promise.all([
+    page.waitForResponse(r => new URL(r.url()).pathname === '/api/history', { timeout: 30_000 }),
+    page.click('#btn-history'),
+  ]);
+  const hist = await histResp.json();
+  await page.waitForSelector('#sec-history:not([hidden])');
+  const histRows = await page.$$eval('#history-table tbody tr', rs => rs.map(r => [r.dataset.id, r.dataset.kind]));
+  check(hist.items.some(i => i.id === jobId && i.kind === 'job' && i.state === 'succeeded'), `the history lists the job ${jobId}`);
+  check(hist.items.some(i => i.kind === 'design'), 'the history lists the designs made on the page');
+  check(histRows.length === hist.items.length && histRows.every(([id], i) => id === hist.items[i].id), `the history table shows the ${hist.items.length} items in the API's order`);
+  check(page.url().endsWith(`#/job/${jobId}`), `the address names the job's result (${page.url()})`);
+  await page.reload({ waitUntil: 'load' });
+  await page.waitForSelector('body[data-ready="true"]', { timeout: 30_000 });
+  await page.waitForSelector('#sec-metrics:not([hidden])', { timeout: 30_000 });
+  const reopened = await page.$$eval('#metrics-table tbody tr', rs => rs.length);
+  check(reopened === runs.length, `after a reload the job's result is shown again (${reopened} of ${runs.length} metric rows)`);
+
   check(consoleErrors.length === 0, `no console errors (${consoleErrors.join(' | ')})`);
 } catch (e) {
   failed = true;
