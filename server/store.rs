@@ -44,6 +44,9 @@ const MIGRATIONS: &[&str] = &["CREATE TABLE items (
     );
     CREATE INDEX items_by_time ON items (created_at DESC, id DESC);"];
 
+/// Kept designs retained (the oldest deleted first). The page keeps every design it makes.
+pub const MAX_KEPT_DESIGNS: usize = 1000;
+
 /// The problem a job gets when the process died while it was queued or running.
 pub const INTERRUPTED: &str = "interrupted by a restart";
 
@@ -131,47 +134,58 @@ impl Store {
     /// Open (or create) the store at `path`, check that it is one, migrate it, and fail the
     /// jobs the previous process left unfinished. Returns the store and those jobs' ids.
     pub fn open(path: &Path) -> Result<(Store, Vec<String>), StoreError> {
-        let existed = path.exists();
         let sql = |source| StoreError::Sqlite { path: path.to_path_buf(), source };
         let foreign = |why: String| StoreError::Foreign { path: path.to_path_buf(), why };
-        if existed {
-            // Never let SQLite touch a file that is not a database (it would not overwrite it,
-            // but the message should name the problem).
-            let mut head = [0u8; 16];
-            let n = std::fs::File::open(path)
-                .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
+        // Decide from the file's own header, before SQLite opens it read-write (which could
+        // roll back another database's journal or checkpoint its WAL): an existing non-empty
+        // file must start with SQLite's magic and carry this application_id (offset 68,
+        // big-endian); an empty file is a new database.
+        if path.exists() {
+            let mut head = Vec::with_capacity(100);
+            std::fs::File::open(path)
+                .and_then(|f| std::io::Read::read_to_end(&mut std::io::Read::take(f, 100), &mut head))
                 .map_err(|e| foreign(format!("cannot read it: {e}")))?;
-            // An empty file is a new database to SQLite; anything else must start with its magic.
-            if n > 0 && (n < 16 || &head != b"SQLite format 3\0") {
-                return Err(foreign("it is not an SQLite database".into()));
+            if !head.is_empty() {
+                if head.len() < 100 || &head[..16] != b"SQLite format 3\0" {
+                    return Err(foreign("it is not an SQLite database".into()));
+                }
+                let app = i32::from_be_bytes([head[68], head[69], head[70], head[71]]);
+                if app != APPLICATION_ID {
+                    return Err(foreign(format!(
+                        "an SQLite database of another application (application_id {app:#x})"
+                    )));
+                }
             }
         }
         let conn = Connection::open(path).map_err(sql)?;
-        let app: i32 = conn
-            .query_row("PRAGMA application_id", [], |r| r.get(0))
-            .map_err(|e| foreign(format!("SQLite cannot read it: {e}")))?;
-        let tables: i64 = conn
-            .query_row("SELECT count(*) FROM sqlite_master", [], |r| r.get(0))
-            .map_err(|e| foreign(format!("SQLite cannot read it: {e}")))?;
-        if app != APPLICATION_ID && tables > 0 {
-            return Err(foreign(format!("its application_id is {app:#x} and it has {tables} schema objects")));
+        // A store written by a newer studio is refused before anything is written to it.
+        let has_migrations = conn
+            .query_row("SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = 'migrations'", [], |r| {
+                r.get::<_, i64>(0)
+            })
+            .map_err(|e| foreign(format!("SQLite cannot read it: {e}")))?
+            > 0;
+        let known = MIGRATIONS.len() as i64;
+        let have: i64 = if has_migrations {
+            conn.query_row("SELECT coalesce(max(version), 0) FROM migrations", [], |r| r.get(0)).map_err(sql)?
+        } else {
+            0
+        };
+        if have > known {
+            return Err(StoreError::TooNew { path: path.to_path_buf(), found: have, known });
+        }
+        // The identity first: a new file is marked as a studio store by its first write.
+        let app: i32 = conn.query_row("PRAGMA application_id", [], |r| r.get(0)).map_err(sql)?;
+        if app != APPLICATION_ID {
+            conn.pragma_update(None, "application_id", APPLICATION_ID).map_err(sql)?;
         }
         conn.pragma_update(None, "journal_mode", "WAL").map_err(sql)?;
         conn.pragma_update(None, "synchronous", "NORMAL").map_err(sql)?;
         conn.busy_timeout(std::time::Duration::from_secs(5)).map_err(sql)?;
-        if app != APPLICATION_ID {
-            conn.pragma_update(None, "application_id", APPLICATION_ID).map_err(sql)?;
-        }
         conn.execute_batch(
             "CREATE TABLE IF NOT EXISTS migrations (version INTEGER PRIMARY KEY, applied_at REAL NOT NULL)",
         )
         .map_err(sql)?;
-        let have: i64 =
-            conn.query_row("SELECT coalesce(max(version), 0) FROM migrations", [], |r| r.get(0)).map_err(sql)?;
-        let known = MIGRATIONS.len() as i64;
-        if have > known {
-            return Err(StoreError::TooNew { path: path.to_path_buf(), found: have, known });
-        }
         for (i, m) in MIGRATIONS.iter().enumerate().skip(have as usize) {
             let tx = conn.unchecked_transaction().map_err(sql)?;
             tx.execute_batch(m).map_err(sql)?;
@@ -252,7 +266,7 @@ impl Store {
         self.with(|c| {
             c.execute(
                 "UPDATE items SET state = 'succeeded', result = ?2, recording_id = ?3, valid = ?4, summary = ?5,
-                 finished_at = ?6, done_runs = total_runs WHERE id = ?1 AND kind = 'job'",
+                 finished_at = ?6, done_runs = total_runs WHERE id = ?1 AND kind = 'job' AND state IN ('queued', 'running')",
                 params![id, result, recording_id, valid, summary.to_string(), now()],
             )
             .map(drop)
@@ -263,7 +277,7 @@ impl Store {
     pub fn fail_job(&self, id: &str, problem: &str) -> Result<(), StoreError> {
         self.with(|c| {
             c.execute(
-                "UPDATE items SET state = 'failed', error = ?2, finished_at = ?3 WHERE id = ?1 AND kind = 'job'",
+                "UPDATE items SET state = 'failed', error = ?2, finished_at = ?3 WHERE id = ?1 AND kind = 'job' AND state IN ('queued', 'running')",
                 params![id, problem, now()],
             )
             .map(drop)
@@ -286,6 +300,12 @@ impl Store {
                 "INSERT INTO items (id, kind, name, created_at, finished_at, state, valid, summary, request, result)
                  VALUES (?1, 'design', ?2, ?3, ?3, 'kept', ?4, ?5, ?6, ?7)",
                 params![id, name, t, valid, summary.to_string(), request, report],
+            )?;
+            // Retention: the newest MAX_KEPT_DESIGNS kept designs.
+            c.execute(
+                "DELETE FROM items WHERE kind = 'design' AND id IN
+                 (SELECT id FROM items WHERE kind = 'design' ORDER BY created_at DESC, id DESC LIMIT -1 OFFSET ?1)",
+                params![MAX_KEPT_DESIGNS as i64],
             )
             .map(drop)
         })
@@ -356,7 +376,7 @@ impl Store {
             let old: Vec<(String, Option<String>)> = {
                 let mut st = tx.prepare(
                     "SELECT id, recording_id FROM items WHERE kind = 'job' AND state IN ('succeeded', 'failed')
-                     ORDER BY created_at DESC, id DESC LIMIT -1 OFFSET ?1",
+                     ORDER BY finished_at DESC, id DESC LIMIT -1 OFFSET ?1",
                 )?;
                 st.query_map(params![keep as i64], |r| Ok((r.get(0)?, r.get(1)?)))?.collect::<rusqlite::Result<_>>()?
             };

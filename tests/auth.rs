@@ -74,6 +74,27 @@ fn a_wildcard_bind_prints_a_token_url_and_refuses_requests_without_it() {
     assert_eq!(http(s.port, "POST", "/api/check", Some(&read), Some("{}")).0, 403);
 }
 
+/// An open loopback studio answers only loopback names: a Host of another name (a page that
+/// rebinds its own name to 127.0.0.1) gets 403 from the API, while `localhost` and the IPs pass.
+#[test]
+fn an_open_studio_refuses_a_rebound_host() {
+    use std::io::{Read, Write};
+    let data = tempfile::tempdir().unwrap();
+    let s = serve(&["--addr", "127.0.0.1:0"], data.path());
+    let with_host = |host: &str| -> u16 {
+        let mut c = std::net::TcpStream::connect(("127.0.0.1", s.port)).unwrap();
+        c.write_all(format!("GET /api/health HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").as_bytes())
+            .unwrap();
+        let mut out = String::new();
+        let _ = c.read_to_string(&mut out);
+        out.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0)
+    };
+    assert_eq!(with_host("evil.example:80"), 403);
+    assert_eq!(with_host(&format!("localhost:{}", s.port)), 200);
+    assert_eq!(with_host(&format!("127.0.0.1:{}", s.port)), 200);
+    assert_eq!(with_host(&format!("[::1]:{}", s.port)), 200);
+}
+
 #[test]
 fn allow_anonymous_serves_everyone_and_warns() {
     let data = tempfile::tempdir().unwrap();

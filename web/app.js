@@ -1283,6 +1283,8 @@ async function loadHistory(more = false) {
 async function openHistory(it) {
   try {
     const item = await api('GET', `/api/history/${it.id}`);
+    // With a token, the item's signed links come at its top level: give them to its result.
+    if (item.result && item.recording_signed_url) Object.assign(item.result, { recording_signed_url: item.recording_signed_url, viewer_signed_url: item.viewer_signed_url });
     fillForm(item.request);
     resetResults();
     if (item.kind === 'design') {

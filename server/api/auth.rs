@@ -219,7 +219,12 @@ impl Access {
         let Access::Tokens(t) = self else { return Ok(Role::Full) };
         let role = match authorization {
             Some(h) => {
-                let Some(secret) = h.strip_prefix("Bearer ").map(str::trim) else {
+                // The scheme is case-insensitive (RFC 9110 §11.1).
+                let secret = h
+                    .split_once(' ')
+                    .filter(|(scheme, _)| scheme.eq_ignore_ascii_case("bearer"))
+                    .map(|(_, t)| t.trim());
+                let Some(secret) = secret else {
                     return Err(Refusal::Unauthorized("the Authorization header is not `Bearer <token>`".into()));
                 };
                 let d = digest(secret);
@@ -404,6 +409,8 @@ mod tests {
         assert!(matches!(a.check("GET", "/api/jobs/x", None, Some("Bearer nope")), Err(Refusal::Unauthorized(_))));
         assert!(matches!(a.check("GET", "/api/jobs/x", None, Some(FULL)), Err(Refusal::Unauthorized(_))));
         assert_eq!(Access::Open.check("DELETE", "/api/x", None, None), Ok(Role::Full));
+        // The scheme is case-insensitive.
+        assert_eq!(a.check("GET", "/api/x", None, Some(&format!("bearer {FULL}"))), Ok(Role::Full));
     }
 
     #[test]

@@ -225,18 +225,24 @@ fn with_signed_recording(state: &AppState, text: String) -> String {
     let id_start = at + KEY.len();
     let Some(id_len) = text[id_start..].find('"') else { return text };
     let id = &text[id_start..id_start + id_len];
-    // The `.rrd` form of the path: the Rerun web viewer opens only URLs ending in `.rrd`.
-    let ttl = super::auth::SIGNED_LINK_TTL;
-    let (Some(link), Some(viewer)) =
-        (state.access().sign(&format!("/api/recordings/{id}.rrd"), ttl), state.access().sign("/viewer/", ttl))
-    else {
-        return text;
-    };
-    let mut out = String::with_capacity(text.len() + link.len() + viewer.len() + 64);
+    let Some(fields) = signed_fields(state, id) else { return text };
+    let mut out = String::with_capacity(text.len() + fields.len() + 1);
     out.push_str(&text[..at]);
-    out.push_str(&format!("\"recording_signed_url\":\"{link}\",\"viewer_signed_url\":\"{viewer}\","));
+    out.push_str(&fields);
+    out.push(',');
     out.push_str(&text[at..]);
     out
+}
+
+/// `"recording_signed_url":…,"viewer_signed_url":…` for recording `id` (a checked 32-hex id:
+/// nothing else is ever signed), or `None` without a token in force.
+fn signed_fields(state: &AppState, id: &str) -> Option<String> {
+    super::recordings::parse_hex128(id)?;
+    // The `.rrd` form of the path: the Rerun web viewer opens only URLs ending in `.rrd`.
+    let ttl = super::auth::SIGNED_LINK_TTL;
+    let link = state.access().sign(&format!("/api/recordings/{id}.rrd"), ttl)?;
+    let viewer = state.access().sign("/viewer/", ttl)?;
+    Some(format!("\"recording_signed_url\":\"{link}\",\"viewer_signed_url\":\"{viewer}\""))
 }
 
 /// A JSON text as a 200 response.
@@ -817,10 +823,14 @@ fn submit_job(state: &AppState, req: SimulateRequest, body: &str) -> Result<Resp
     let job = state.jobs().create(req.simulation.total_runs())?;
     let status = job.status();
     let store_err = |e: crate::store::StoreError| ApiError::Internal(e.to_string());
-    state
-        .store()
-        .insert_job(job.id(), req.design.name.as_deref(), body, status.total_runs, status.created_at)
-        .map_err(store_err)?;
+    if let Err(e) =
+        state.store().insert_job(job.id(), req.design.name.as_deref(), body, status.total_runs, status.created_at)
+    {
+        // Not left queued in memory (it would hold a slot of max_active_jobs for good).
+        let e = store_err(e);
+        job.fail(&e);
+        return Err(e);
+    }
     let st = state.clone();
     let runner = job.clone();
     tokio::spawn(async move {
@@ -845,20 +855,31 @@ fn submit_job(state: &AppState, req: SimulateRequest, body: &str) -> Result<Resp
         .await;
         match result {
             Ok(Ok(doc)) => {
-                let stored =
-                    st.store().finish_job(runner.id(), &doc.text, Some(&doc.recording_id), doc.valid, &doc.summary);
-                if let Err(e) = stored {
-                    tracing::error!(job = runner.id(), error = %e, "cannot store the job's result");
-                }
-                match st.store().retain_finished_jobs(st.limits().max_finished_jobs) {
-                    Ok(dropped) => {
-                        for rec in dropped.into_iter().flatten() {
-                            st.recordings().delete(&rec);
-                        }
+                // A result can be megabytes: written off the async workers.
+                let (st3, id) = (st.clone(), runner.id().to_owned());
+                let doc = tokio::task::spawn_blocking(move || {
+                    let stored =
+                        st3.store().finish_job(&id, &doc.text, Some(&doc.recording_id), doc.valid, &doc.summary);
+                    if let Err(e) = stored {
+                        tracing::error!(job = %id, error = %e, "cannot store the job's result");
                     }
-                    Err(e) => tracing::warn!(error = %e, "cannot apply the retention of finished jobs"),
+                    match st3.store().retain_finished_jobs(st3.limits().max_finished_jobs) {
+                        Ok(dropped) => {
+                            for rec in dropped.into_iter().flatten() {
+                                st3.recordings().delete(&rec);
+                            }
+                        }
+                        Err(e) => tracing::warn!(error = %e, "cannot apply the retention of finished jobs"),
+                    }
+                    doc
+                })
+                .await;
+                match doc {
+                    Ok(doc) => runner.succeed(doc.text),
+                    Err(e) => {
+                        fail_job(&st, &runner, &ApiError::Internal(format!("storing the job's result failed: {e}")))
+                    }
                 }
-                runner.succeed(doc.text);
             }
             Ok(Err(e)) => fail_job(&st, &runner, &e),
             Err(e) => fail_job(&st, &runner, &ApiError::Internal(format!("the job's worker failed: {e}"))),
@@ -1008,8 +1029,14 @@ pub(super) async fn history_item(State(state): State<AppState>, Path(id): Path<S
             text.push_str(v);
         }
     }
+    // The links of the item's own recording (from the store's column, never from the request
+    // text, which is the client's), at the top level.
+    if let Some(fields) = item.recording_id.as_deref().and_then(|r| signed_fields(&state, r)) {
+        text.push(',');
+        text.push_str(&fields);
+    }
     text.push('}');
-    Ok(json_text(with_signed_recording(&state, text)))
+    Ok(json_text(text))
 }
 
 /// `DELETE /api/history/{id}`: the item and its recording (a running job cannot be deleted).
@@ -1051,7 +1078,8 @@ pub(super) async fn recording(
     let mut response = response.map(Body::new);
     let headers = response.headers_mut();
     headers.insert(header::CONTENT_TYPE, HeaderValue::from_static("application/octet-stream"));
-    if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"ftsmc-{id}.rrd\"")) {
+    let stem = id.strip_suffix(".rrd").unwrap_or(&id);
+    if let Ok(v) = HeaderValue::from_str(&format!("attachment; filename=\"ftsmc-{stem}.rrd\"")) {
         headers.insert(header::CONTENT_DISPOSITION, v);
     }
     Ok(response)

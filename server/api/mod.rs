@@ -369,6 +369,16 @@ async fn time_limit(State(state): State<AppState>, request: Request, next: Next)
 async fn authorize(State(state): State<AppState>, request: Request, next: Next) -> Response {
     let access = state.access();
     if !access.requires_token() {
+        // An open loopback studio answers only requests addressed to a loopback name: a web
+        // page elsewhere that rebinds its own host name to 127.0.0.1 (DNS rebinding) sends its
+        // own Host, and is refused.
+        if matches!(access, Access::Open) && !loopback_host(request.headers()) {
+            tracing::warn!(path = %request.uri().path(), "refused: a Host that is not a loopback name on an open studio");
+            return ApiError::Forbidden {
+                detail: "this studio serves loopback names only (localhost, 127.0.0.1, [::1]); bind another address with a token to share it".into(),
+            }
+            .into_response();
+        }
         return next.run(request).await;
     }
     let method = request.method().as_str().to_owned();
@@ -394,6 +404,17 @@ async fn authorize(State(state): State<AppState>, request: Request, next: Next) 
             ApiError::Forbidden { detail }.into_response()
         }
     }
+}
+
+/// Whether the request's `Host` is a loopback name (or absent, as from non-browser clients
+/// over HTTP/1.0 or in-process tests).
+fn loopback_host(headers: &axum::http::HeaderMap) -> bool {
+    let Some(host) = headers.get(axum::http::header::HOST).and_then(|v| v.to_str().ok()) else { return true };
+    let name = match host.strip_prefix('[') {
+        Some(rest) => rest.split(']').next().unwrap_or(""),
+        None => host.rsplit_once(':').map_or(host, |(h, _)| h),
+    };
+    name.eq_ignore_ascii_case("localhost") || name.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
 /// The page's Content-Security-Policy: scripts, styles and fetches from the studio's own
