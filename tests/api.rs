@@ -70,6 +70,7 @@ impl Reply {
             413 => &["payload-too-large"],
             415 => &["unsupported-media-type"],
             422 => &["invalid-value"],
+            409 => &["conflict"],
             429 => &["too-many-jobs"],
             503 => &["busy", "timeout"],
             500 => &["internal"],

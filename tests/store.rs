@@ -218,3 +218,18 @@ fn a_kept_design_is_in_the_history() {
     let (code, _) = http(s.port, "POST", "/api/surfaces", None, Some(&req.to_string()));
     assert_eq!(code, 422, "keep is for designs");
 }
+
+/// A job that has not finished can be neither restarted nor deleted: 409 `conflict`.
+#[test]
+fn an_unfinished_job_is_a_conflict_for_restart_and_delete() {
+    let data = tempfile::tempdir().unwrap();
+    let s = serve(&["--addr", "127.0.0.1:0"], data.path());
+    let id = submit(s.port, &job_request(100.0, 1e-4));
+    wait_for(s.port, &id, |v| v["state"] == "running");
+    for (method, path) in [("POST", format!("/api/jobs/{id}/restart")), ("DELETE", format!("/api/history/{id}"))] {
+        let (code, body) = http(s.port, method, &path, None, Some(""));
+        assert_eq!(code, 409, "{method} {path}: {body}");
+        let p: Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(p["type"], "urn:ftsmc-studio:problem:conflict");
+    }
+}

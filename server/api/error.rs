@@ -19,6 +19,7 @@
 //! | [`ApiError::Invalid`] | 422 | JSON of the wrong shape, or values out of range (with the field path) |
 //! | [`ApiError::NotFound`] | 404 | unknown job, recording or route |
 //! | [`ApiError::MethodNotAllowed`] | 405 | a known path with the wrong method |
+//! | [`ApiError::Conflict`] | 409 | the job is in the wrong state for this (restart an unfinished job, delete a running one) |
 //! | [`ApiError::TooManyJobs`] | 429 | the job queue is full |
 //! | [`ApiError::Busy`] | 503 | no CPU slot became free in time |
 //! | [`ApiError::Timeout`] | 503 | the request time limit passed |
@@ -100,6 +101,12 @@ pub enum ApiError {
     /// The path exists but not with this method.
     #[error("method not allowed on this path")]
     MethodNotAllowed,
+    /// The job's state does not allow this now.
+    #[error("{detail}")]
+    Conflict {
+        /// What, and when it will be possible.
+        detail: String,
+    },
     /// The job queue is full.
     #[error("{queued} jobs are already queued or running (limit {limit}); retry when one has finished")]
     TooManyJobs {
@@ -144,6 +151,7 @@ impl ApiError {
             ApiError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             ApiError::NotFound { .. } => StatusCode::NOT_FOUND,
             ApiError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            ApiError::Conflict { .. } => StatusCode::CONFLICT,
             ApiError::TooManyJobs { .. } => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Busy | ApiError::Timeout { .. } => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
@@ -160,6 +168,7 @@ impl ApiError {
             ApiError::Invalid { .. } => ("invalid-value", "Invalid value"),
             ApiError::NotFound { .. } => ("not-found", "Not found"),
             ApiError::MethodNotAllowed => ("method-not-allowed", "Method not allowed"),
+            ApiError::Conflict { .. } => ("conflict", "Conflict"),
             ApiError::TooManyJobs { .. } => ("too-many-jobs", "Too many jobs"),
             ApiError::Busy => ("busy", "Server busy"),
             ApiError::Timeout { .. } => ("timeout", "Request time limit exceeded"),

@@ -920,10 +920,9 @@ pub(super) async fn restart_job(State(state): State<AppState>, Path(id): Path<St
         .filter(|i| i.item.kind == "job")
         .ok_or_else(|| ApiError::not_found(format!("job {id}")))?;
     if !matches!(item.item.state.as_str(), "succeeded" | "failed") {
-        return Err(ApiError::invalid(
-            "id",
-            format!("job {id} is {}: only a finished job can be restarted", item.item.state),
-        ));
+        return Err(ApiError::Conflict {
+            detail: format!("job {id} is {}: only a finished job can be restarted", item.item.state),
+        });
     }
     let dto: SimulateRequestDto = serde_json::from_str(&item.request)
         .map_err(|e| ApiError::Internal(format!("the stored request of job {id} does not parse: {e}")))?;
@@ -1045,7 +1044,9 @@ pub(super) async fn delete_history_item(
     Path(id): Path<String>,
 ) -> Result<Response, ApiError> {
     if state.jobs().get(&id).is_some_and(|j| !j.status().state.is_terminal()) {
-        return Err(ApiError::invalid("id", format!("job {id} is still queued or running")));
+        return Err(ApiError::Conflict {
+            detail: format!("job {id} is still queued or running: delete it once it has finished"),
+        });
     }
     if super::recordings::parse_hex128(&id).is_none() {
         return Err(ApiError::not_found(format!("history item {id}")));

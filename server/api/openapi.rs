@@ -16,6 +16,7 @@ fn problem_responses(codes: &[u16]) -> Value {
             413 => "Request body too large",
             415 => "Missing `Content-Type: application/json`",
             422 => "Invalid values; `field` names the JSON path",
+            409 => "The job is in the wrong state for this (not finished yet)",
             429 => "Too many jobs queued or running",
             500 => "Internal fault of the server (never caused by input)",
             503 => "Busy (no CPU slot in time) or the request time limit passed",
@@ -132,7 +133,7 @@ fn paths() -> Value {
             "description": "Jobs survive a restart in DATA_DIR/studio.db; one still queued or running when the studio stopped comes back failed (\"interrupted by a restart\") and is rerun with this call.",
             "parameters": id_param("Job"),
             "responses": with_errors(json!({ "202": { "description": "The new job",
-                "content": { "application/json": { "schema": { "$ref": "#/components/schemas/JobCreated" } } } } }), &[404, 422, 429]) } }));
+                "content": { "application/json": { "schema": { "$ref": "#/components/schemas/JobCreated" } } } } }), &[404, 409, 422, 429]) } }));
     m.insert("/api/history".into(), json!({ "get": {
             "operationId": "history", "summary": "Kept designs and jobs, newest first",
             "parameters": [
@@ -153,7 +154,7 @@ fn paths() -> Value {
         "delete": { "operationId": "deleteHistoryItem", "summary": "Delete a kept design or a finished job, and its recording",
             "parameters": id_param("Item"),
             "responses": with_errors(json!({ "200": { "description": "{deleted, recording_deleted}",
-                "content": { "application/json": { "schema": { "type": "object", "properties": { "deleted": { "type": "string" }, "recording_deleted": { "type": "boolean" } } } } } } }), &[404, 422]) } }));
+                "content": { "application/json": { "schema": { "type": "object", "properties": { "deleted": { "type": "string" }, "recording_deleted": { "type": "boolean" } } } } } } }), &[404, 409]) } }));
     m.insert("/api/recordings/{id}".into(), json!({ "get": {
             "operationId": "recording", "summary": "Download a Rerun recording (.rrd, for the Rerun viewer 0.36)",
             "parameters": id_param("Recording"),
