@@ -93,8 +93,13 @@ impl<T: DeserializeOwned> FromRequest<AppState> for Keyed<T> {
 /// Serialise a computed response, keep it in the cache under `key`, answer with it
 /// (`"cached": false`).
 fn cache_and_respond<T: Serialize>(state: &AppState, key: String, body: &T) -> Result<Response, ApiError> {
+    Ok(Json(cache_value(state, key, body)?).into_response())
+}
+
+/// Serialise a computed response and keep it in the cache under `key`: the document as served.
+fn cache_value<T: Serialize>(state: &AppState, key: String, body: &T) -> Result<Value, ApiError> {
     let value = serde_json::to_value(body).map_err(|e| ApiError::Internal(format!("serialising a response: {e}")))?;
-    Ok(Json(state.cache().insert(key, value)).into_response())
+    Ok(state.cache().insert(key, value))
 }
 
 /// Run `f` on the blocking pool once a CPU slot is free (waiting at most
@@ -392,8 +397,7 @@ async fn design_value<T: Serialize + Send + 'static>(
     }
     let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
     let out = on_cpu(state, move || compute(&req)).await??;
-    let value = serde_json::to_value(&out).map_err(|e| ApiError::Internal(format!("serialising a response: {e}")))?;
-    Ok(state.cache().insert(key, value))
+    cache_value(state, key, &out)
 }
 
 pub(super) async fn surfaces(
@@ -422,11 +426,8 @@ pub(super) async fn design(
     let request =
         serde_json::to_string(&dto).map_err(|e| ApiError::Internal(format!("serialising the request: {e}")))?;
     let mut report = design_value(&state, dto, key, crate::design::design).await?;
-    let id = super::recordings::random_bytes()
-        .map_err(|e| ApiError::Internal(e.to_string()))?
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect::<String>();
+    // A design id has the form of every other id (32 hex digits).
+    let id = super::recordings::RecordingId::random().map_err(|e| ApiError::Internal(e.to_string()))?.to_string();
     let valid = report["valid"].as_bool().unwrap_or(false);
     let g = &report["gains"];
     let summary = json!({

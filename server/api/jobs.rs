@@ -21,7 +21,7 @@ use serde::Serialize;
 use tokio::sync::watch;
 
 use super::error::{ApiError, Problem};
-use super::recordings::{parse_hex128, random_bytes};
+use super::recordings::parse_hex128;
 
 /// Where a job is in its life.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -203,11 +203,7 @@ impl JobRegistry {
 
     /// Register a new queued job of `total_runs` runs, or 429 if too many are active.
     pub fn create(&self, total_runs: usize) -> Result<Arc<Job>, ApiError> {
-        let id = random_bytes()
-            .map_err(|e| ApiError::Internal(e.to_string()))?
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect::<String>();
+        let id = super::recordings::RecordingId::random().map_err(|e| ApiError::Internal(e.to_string()))?.to_string();
         let mut jobs = self.jobs.lock().unwrap_or_else(PoisonError::into_inner);
         let active = jobs.iter().filter(|j| !j.tx.borrow().state.is_terminal()).count();
         if active >= self.max_active {
