@@ -17,6 +17,7 @@
 //! | controller gains | [`gains`] | §5 | (22), (23), (32), (33) |
 //! | LMI certificates | [`lmi`] | §6, §7 | (17), (37) |
 //! | orchestration, verdict | [`design`] | §9 | — |
+//! | every LMI as a CVXPY / YALMIP script | [`export`] | §7 | (17), (37), (38) |
 //! | closed-loop simulation | [`sim`] | §8 | — |
 //! | Rerun recordings | [`record`] | §8 | — |
 //! | HTTP API | [`api`] | — | — |
@@ -30,6 +31,7 @@ pub mod assumptions;
 pub mod bounds;
 pub mod delay;
 pub mod design;
+pub mod export;
 pub mod gains;
 pub mod lmi;
 pub mod observer;

@@ -40,6 +40,19 @@ enum Command {
         /// The design request (JSON); its surface section is replaced by each candidate's F.
         file: PathBuf,
     },
+    /// Every LMI of a design as a stand-alone script a reviewer can re-run: `cvxpy` (Python:
+    /// numpy, CVXPY, Clarabel) or `yalmip` (MATLAB/Octave). The script is written to stdout
+    /// (or `--out`); its last output line is JSON {criterion: {feasible, margin}}.
+    Export {
+        /// `cvxpy` or `yalmip`.
+        #[arg(value_enum)]
+        format: ExportFormat,
+        /// The design request (JSON).
+        file: PathBuf,
+        /// Write the script here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Delay analysis of x' = A x + Ad x(t − d(t)): the exact stability map (constant delay)
     /// and every criterion's certified intervals, as pretty JSON.
     Delay {
@@ -155,10 +168,38 @@ fn run_design(file: &PathBuf) -> Result<ExitCode, String> {
     }
 }
 
+/// The `export` formats.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ExportFormat {
+    /// Python: numpy + CVXPY + Clarabel.
+    Cvxpy,
+    /// MATLAB / Octave: YALMIP.
+    Yalmip,
+}
+
+fn run_export(format: ExportFormat, file: &PathBuf, out: Option<&std::path::Path>) -> Result<ExitCode, String> {
+    use ftsmc_studio::export;
+    let format = match format {
+        ExportFormat::Cvxpy => export::Format::Cvxpy,
+        ExportFormat::Yalmip => export::Format::Yalmip,
+    };
+    let dto: DesignRequestDto = read_json_file(file)?;
+    let request = serde_json::to_string_pretty(&dto).map_err(|e| format!("serialising the request: {e}"))?;
+    let req = DesignRequest::try_from(dto).map_err(|e| format!("{}: {e}", file.display()))?;
+    let report = design(&req).map_err(|e| format!("design failed ({}): {e}", e.field()))?;
+    let text = export::script(format, &export::collect(&report, &req.lmi), &request);
+    match out {
+        Some(path) => std::fs::write(path, text).map_err(|e| format!("writing {}: {e}", path.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Some(Command::Design { file }) => run_design(&file),
+        Some(Command::Export { format, file, out }) => run_export(format, &file, out.as_deref()),
         Some(Command::Delay { file }) => run_delay(&file),
         Some(Command::Surfaces { file }) => run_surfaces(&file),
         // [sim] simulate dispatch

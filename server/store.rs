@@ -356,6 +356,16 @@ impl Store {
         })
     }
 
+    /// Every recording id a stored item holds (the recordings the store owns: they go with
+    /// their job, not with the recording directory's own retention).
+    pub fn recording_ids(&self) -> Result<Vec<String>, StoreError> {
+        self.with(|c| {
+            let mut st = c.prepare("SELECT recording_id FROM items WHERE recording_id IS NOT NULL")?;
+            let ids = st.query_map([], |r| r.get(0))?.collect::<rusqlite::Result<_>>()?;
+            Ok(ids)
+        })
+    }
+
     /// Delete an item; its recording id (for the caller to delete the file), `None` if unknown.
     pub fn delete(&self, id: &str) -> Result<Option<Option<String>>, StoreError> {
         self.with(|c| {

@@ -1612,3 +1612,196 @@ async fn the_viewer_is_served_and_nothing_else_under_it() {
     assert_eq!(rrd.body, plain.body);
     assert_eq!(get(&s.app, &format!("{rec}.rrdx")).await.status, 404);
 }
+
+// ---------------------------------------------------------------------------------------
+// Exports (POST /api/export/cvxpy, /api/export/yalmip)
+
+/// The JSON value at a path such as `sliding.delay_chart.certified[1].result`.
+fn at_path<'a>(doc: &'a Value, path: &str) -> &'a Value {
+    let mut v = doc;
+    for part in path.split('.') {
+        match part.split_once('[') {
+            Some((name, idx)) => v = &v[name][idx.trim_end_matches(']').parse::<usize>().unwrap()],
+            None => v = &v[part],
+        }
+    }
+    v
+}
+
+fn json_matrix(v: &Value) -> nalgebra::DMatrix<f64> {
+    let rows: Vec<Vec<f64>> = serde_json::from_value(v.clone()).unwrap();
+    let (r, c) = (rows.len(), rows.first().map_or(0, |x| x.len()));
+    nalgebra::DMatrix::from_fn(r, c, |i, j| rows[i][j])
+}
+
+/// The exported data of a CVXPY script: one JSON document per criterion.
+fn exported_problems(script: &str) -> Vec<Value> {
+    script
+        .split("json.loads(r\"\"\"")
+        .skip(1)
+        .map(|chunk| serde_json::from_str(chunk.split("\"\"\")").next().unwrap()).unwrap())
+        .collect()
+}
+
+/// Every LMI of the exported data, assembled here from its terms (lower blocks mirrored,
+/// diagonal blocks symmetrised — the convention the script follows) at the variables the
+/// design reported, has the largest eigenvalue the studio's own certificate check reported
+/// for it: the export carries exactly the certified problem.
+#[tokio::test]
+async fn the_cvxpy_export_carries_every_certified_lmi_of_the_design() {
+    let s = studio();
+    let req = design_request();
+    let design = post(&s.app, "/api/design", &req).await.json();
+    let r = post(&s.app, "/api/export/cvxpy", &req).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(r.content_type(), "text/x-python; charset=utf-8");
+    let disposition = r.headers[header::CONTENT_DISPOSITION].to_str().unwrap();
+    assert!(disposition.starts_with("attachment; filename=\"") && disposition.ends_with("_lmis.py\""), "{disposition}");
+    let script = String::from_utf8(r.body.clone()).unwrap();
+    assert!(script.starts_with("#!/usr/bin/env python3\n"));
+    assert!(script.contains("print(json.dumps(out))"), "the last line is the JSON verdicts");
+    let problems = exported_problems(&script);
+    let keys: Vec<&str> = problems.iter().map(|p| p["key"].as_str().unwrap()).collect();
+    // The three LMIs of the method under their criterion names, the delay criteria of each
+    // motion qualified by their section (the matched example has both delay charts).
+    for k in ["observer_lmi_17_corrected", "sliding_paper_37_corrected", "sliding_lk_delay_independent"] {
+        assert!(keys.contains(&k), "{k} missing from {keys:?}");
+    }
+    let charted = design["observer"]["delay_chart"]["certified"].as_array().unwrap().len()
+        + design["sliding"]["delay_chart"]["certified"].as_array().unwrap().len();
+    assert_eq!(problems.len(), 3 + charted + 1, "{keys:?}");
+    assert!(keys.contains(&"observer.delay_chart.wirtinger_constant_delay"), "{keys:?}");
+    assert!(keys.contains(&"sliding.delay_dependent.jensen_constant_delay"), "{keys:?}");
+    for p in &problems {
+        let result = at_path(&design, p["path"].as_str().unwrap());
+        assert_eq!(p["criterion"], result["criterion"]);
+        assert_eq!(p["studio"]["feasible"], result["feasible"], "{}", p["key"]);
+        assert_eq!(p["studio"]["margin"], result["margin"], "{}", p["key"]);
+        let var = |kind: &str, k: usize| -> Value {
+            let name = p[kind][k]["name"].as_str().unwrap();
+            result["variables"][name].clone()
+        };
+        for lmi in p["lmis"].as_array().unwrap() {
+            let sizes: Vec<usize> = serde_json::from_value(lmi["sizes"].clone()).unwrap();
+            let off: Vec<usize> = sizes.iter().scan(0, |a, s| Some(std::mem::replace(a, *a + s))).collect();
+            let n: usize = sizes.iter().sum();
+            let mut m = nalgebra::DMatrix::<f64>::zeros(n, n);
+            for t in lmi["terms"].as_array().unwrap() {
+                let (i, j) = (t["i"].as_u64().unwrap() as usize, t["j"].as_u64().unwrap() as usize);
+                let k = t["var"].as_u64().unwrap_or(0) as usize;
+                let v = match t["kind"].as_str().unwrap() {
+                    "var" => {
+                        let x = json_matrix(&var("mat_vars", k));
+                        let x = if t["transposed"] == true { x.transpose() } else { x };
+                        json_matrix(&t["L"]) * x * json_matrix(&t["R"])
+                    }
+                    "scalar" => json_matrix(&t["C"]) * var("scalar_vars", k).as_f64().unwrap(),
+                    _ => json_matrix(&t["C"]),
+                };
+                if i == j {
+                    let sym = (&v + v.transpose()) * 0.5;
+                    let mut view = m.view_mut((off[i], off[i]), (sizes[i], sizes[i]));
+                    view += &sym;
+                } else {
+                    let mut view = m.view_mut((off[i], off[j]), (sizes[i], sizes[j]));
+                    view += &v;
+                    let mut view_t = m.view_mut((off[j], off[i]), (sizes[j], sizes[i]));
+                    view_t += v.transpose();
+                }
+            }
+            let max_eig = m.symmetric_eigen().eigenvalues.max();
+            let check = result["checks"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|c| c["name"] == lmi["name"] && c["kind"] == "lmi_negative_definite")
+                .unwrap_or_else(|| panic!("{}: no check for {}", p["key"], lmi["name"]));
+            let reported = check["max_eig"].as_f64().unwrap();
+            assert!(
+                (max_eig - reported).abs() <= 1e-9 * (1.0 + reported.abs()) + 1e3 * check["rounding"].as_f64().unwrap(),
+                "{} / {}: {max_eig} vs {reported}",
+                p["key"],
+                lmi["name"]
+            );
+        }
+        // Every scale factor of the equilibration is a positive number.
+        for kind in ["mat_vars", "scalar_vars"] {
+            for v in p[kind].as_array().unwrap() {
+                assert!(v["scale"].as_f64().unwrap() > 0.0, "{}", p["key"]);
+            }
+        }
+    }
+}
+
+#[tokio::test]
+async fn the_yalmip_export_is_a_matlab_script_with_the_same_criteria() {
+    let s = studio();
+    let mut req = design_request();
+    req["name"] = json!("matched example");
+    let cvxpy = String::from_utf8(post(&s.app, "/api/export/cvxpy", &req).await.body).unwrap();
+    let r = post(&s.app, "/api/export/yalmip", &req).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(r.content_type(), "text/x-matlab; charset=utf-8");
+    assert_eq!(
+        r.headers[header::CONTENT_DISPOSITION].to_str().unwrap(),
+        "attachment; filename=\"matched_example_lmis.m\""
+    );
+    let script = String::from_utf8(r.body.clone()).unwrap();
+    let keys: Vec<String> = exported_problems(&cvxpy).iter().map(|p| p["key"].as_str().unwrap().to_owned()).collect();
+    for (q, k) in keys.iter().enumerate() {
+        assert!(script.contains(&format!("problems{{{}}}.key = '{k}';", q + 1)), "{k}");
+    }
+    assert!(script.contains("optimize(F, -t, ops)"));
+    assert!(!script.lines().any(|l| l.trim_start().starts_with("function")), "no functions: MATLAB and Octave alike");
+}
+
+#[tokio::test]
+async fn exports_refuse_bad_input_like_the_design() {
+    let s = studio();
+    let mut req = design_request();
+    req["plant"]["B"] = json!([[1.0], [2.0]]);
+    for route in ["/api/export/cvxpy", "/api/export/yalmip"] {
+        post(&s.app, route, &req).await.problem(422, Some("plant.B"));
+        post_raw(&s.app, route, Some("application/json"), "{").await.problem(400, None);
+    }
+}
+
+/// A finished job's recording belongs to the job: synchronous simulations beyond the
+/// recording directory's limits push out only their own, older recordings, never it.
+#[tokio::test]
+async fn a_jobs_recording_outlives_any_number_of_synchronous_simulations() {
+    use ftsmc_studio::api::recordings::RetentionLimits;
+    let s =
+        studio_with(Limits { recordings: RetentionLimits { max_count: 2, max_bytes: 1 << 30 }, ..Limits::default() });
+    let req = sim_request();
+    let id = post(&s.app, "/api/jobs", &req).await.json()["id"].as_str().unwrap().to_owned();
+    let mut job = Value::Null;
+    for _ in 0..600 {
+        job = get(&s.app, &format!("/api/jobs/{id}")).await.json();
+        if job["state"] == "succeeded" || job["state"] == "failed" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(job["state"], "succeeded", "{job}");
+    let job_rec = job["result"]["recording"].as_str().unwrap().to_owned();
+    let mut sync = Vec::new();
+    for _ in 0..4 {
+        let r = post(&s.app, "/api/simulate", &req).await;
+        assert_eq!(r.status, 200);
+        sync.push(r.json()["recording"].as_str().unwrap().to_owned());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(get(&s.app, &job_rec).await.status, 200, "the job's recording is still served");
+    // Of the four unowned ones only the newest two (max_count) are left.
+    let kept: Vec<u16> = futures_status(&s.app, &sync).await;
+    assert_eq!(kept, vec![404, 404, 200, 200]);
+}
+
+async fn futures_status(app: &Router, uris: &[String]) -> Vec<u16> {
+    let mut out = Vec::new();
+    for u in uris {
+        out.push(get(app, u).await.status.as_u16());
+    }
+    out
+}

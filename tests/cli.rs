@@ -503,3 +503,34 @@ fn delay_prints_the_chart_and_names_bad_fields() {
     run.expect_code(1).expect_empty_stdout();
     assert_eq!(run.error_field(&bad), "tau_d");
 }
+
+/// `export FORMAT FILE` writes the script to stdout (or `--out`) and exits 0; an input the
+/// design cannot use exits 1 naming the field, as `design` does.
+#[test]
+fn export_writes_each_script_and_refuses_bad_input_naming_the_field() {
+    let py = cli(["export".as_ref(), "cvxpy".as_ref(), example_path("matched").as_os_str()]);
+    py.expect_code(0);
+    let text = String::from_utf8(py.stdout.clone()).unwrap();
+    assert!(text.starts_with("#!/usr/bin/env python3\n"));
+    assert_eq!(text.matches("json.loads(r\"\"\"").count(), text.matches("\"\"\"),\n").count());
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("matched_lmis.m");
+    let m = cli([
+        "export".as_ref(),
+        "yalmip".as_ref(),
+        example_path("matched").as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    m.expect_code(0).expect_empty_stdout();
+    let script = std::fs::read_to_string(&out).unwrap();
+    assert!(script.starts_with("% Every LMI of the ftsmc-studio design"));
+    assert!(script.contains("problems{1}.key = 'observer_lmi_17_corrected';"));
+    let mut bad = example("matched");
+    bad.as_object_mut().unwrap().remove("simulation");
+    bad["plant"]["C"] = json!([[1.0, 0.0]]);
+    let file = write_json(dir.path(), "bad.json", &bad);
+    let r = cli(["export".as_ref(), "cvxpy".as_ref(), file.as_os_str()]);
+    r.expect_code(1).expect_empty_stdout();
+    assert_eq!(r.error_field(&file), "plant.C");
+}

@@ -365,6 +365,38 @@ async function doDesign() {
   } catch (p) { showProblem(p); } finally { busy(false); }
 }
 
+// The design's LMIs as a script a reviewer re-runs (POST /api/export/cvxpy|yalmip): the
+// response is the script itself, saved under the name the server gives.
+async function doExport(format) {
+  clearErrors();
+  const info = $('#export-info');
+  info.textContent = 'designing and writing the script…';
+  const headers = { 'Content-Type': 'application/json' };
+  const token = sessionToken();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  try {
+    const res = await fetch(`/api/export/${format}`, { method: 'POST', headers, body: JSON.stringify(buildDesign()) });
+    if (!res.ok) {
+      const text = await res.text();
+      let data = null;
+      try { data = JSON.parse(text); } catch (_) { data = null; }
+      if (res.status === 401) askForToken(data?.detail);
+      throw (data && data.detail) ? data : { title: res.statusText, status: res.status, detail: text };
+    }
+    const blob = await res.blob();
+    const m = /filename="([^"]+)"/.exec(res.headers.get('Content-Disposition') || '');
+    const name = m ? m[1] : `design_lmis.${format === 'cvxpy' ? 'py' : 'm'}`;
+    const a = document.createElement('a');
+    a.href = URL.createObjectURL(blob);
+    a.download = name;
+    document.body.appendChild(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+    info.textContent = `saved ${name}; its last output line is JSON {criterion: {feasible, margin}}`;
+  } catch (p) { info.textContent = ''; showProblem(p); }
+}
+
 // The Pareto set of output surfaces (POST /api/surfaces): a scatter of rate against ‖F‖.
 async function doSurfaces() {
   clearErrors();
@@ -1332,6 +1364,8 @@ async function init() {
   $('#btn-surfaces').addEventListener('click', doSurfaces);
   $('#btn-simulate').addEventListener('click', doSimulate);
   $('#btn-pin').addEventListener('click', pinDesign);
+  $('#btn-export-cvxpy').addEventListener('click', () => doExport('cvxpy'));
+  $('#btn-export-yalmip').addEventListener('click', () => doExport('yalmip'));
   $('#btn-unpin').addEventListener('click', unpinDesign);
   $('#delay-form').addEventListener('submit', doDelay);
   $('#delay-preset').addEventListener('change', () => {

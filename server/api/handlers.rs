@@ -171,8 +171,11 @@ pub(super) struct SimulationDoc {
     pub summary: Value,
 }
 
+/// Simulate and record; `for_job`: the recording is owned by the job about to be stored
+/// (outside the recording directory's own retention, see [`super::recordings`]).
 fn run_simulation(
     state: &AppState,
+    for_job: bool,
     req: &SimulateRequest,
     progress: &(dyn Fn(BatchProgress) + Sync),
 ) -> Result<SimulationDoc, ApiError> {
@@ -180,7 +183,7 @@ fn run_simulation(
         .map_err(|e| ApiError::invalid(e.field().unwrap_or("simulation"), e.to_string()))?;
     let bytes = crate::record::rrd_bytes(&outcome)
         .map_err(|e| ApiError::Internal(format!("cannot build the recording: {e}")))?;
-    let id = state.recordings().store_bytes(&bytes).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let id = state.recordings().store_bytes(for_job, &bytes).map_err(|e| ApiError::Internal(e.to_string()))?;
     drop(bytes);
     outcome.recorded = Vec::new();
     let keep = state.limits().max_traced_runs;
@@ -445,6 +448,54 @@ pub(super) async fn design(
         obj.insert("design_id".into(), json!(id));
     }
     Ok(Json(report).into_response())
+}
+
+// ---------------------------------------------------------------------------------------
+// POST /api/export/cvxpy and POST /api/export/yalmip
+
+/// `POST /api/export/cvxpy`: the design's LMIs as a stand-alone CVXPY script.
+pub(super) async fn export_cvxpy(
+    state: State<AppState>,
+    body: ApiJson<DesignRequestDto>,
+) -> Result<Response, ApiError> {
+    export(state, body, crate::export::Format::Cvxpy).await
+}
+
+/// `POST /api/export/yalmip`: the design's LMIs as a stand-alone YALMIP script.
+pub(super) async fn export_yalmip(
+    state: State<AppState>,
+    body: ApiJson<DesignRequestDto>,
+) -> Result<Response, ApiError> {
+    export(state, body, crate::export::Format::Yalmip).await
+}
+
+/// Design (never from the cache: the export needs the solved problems, which the cached
+/// document does not hold), then write every LMI as a script ([`crate::export`]). `keep` is
+/// ignored: an export keeps nothing.
+async fn export(
+    State(state): State<AppState>,
+    ApiJson(dto): ApiJson<DesignRequestDto>,
+    format: crate::export::Format,
+) -> Result<Response, ApiError> {
+    use axum::http::header;
+    let request =
+        serde_json::to_string_pretty(&dto).map_err(|e| ApiError::Internal(format!("serialising the request: {e}")))?;
+    let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
+    let (text, file) = on_cpu(&state, move || {
+        let report = crate::design::design(&req)?;
+        let lmis = crate::export::collect(&report, &req.lmi);
+        let text = crate::export::script(format, &lmis, &request);
+        Ok::<_, crate::design::DesignError>((text, format.file_name(req.name.as_deref())))
+    })
+    .await??;
+    Ok((
+        [
+            (header::CONTENT_TYPE, format.media_type().to_owned()),
+            (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{file}\"")),
+        ],
+        text,
+    )
+        .into_response())
 }
 
 // ---------------------------------------------------------------------------------------
@@ -805,7 +856,7 @@ pub(super) async fn simulate(
 ) -> Result<Response, ApiError> {
     let req = simulate_request(dto, state.limits(), Mode::Sync)?;
     let st = state.clone();
-    let doc = on_cpu(&state, move || run_simulation(&st, &req, &|_| {})).await??;
+    let doc = on_cpu(&state, move || run_simulation(&st, false, &req, &|_| {})).await??;
     Ok(json_text(with_signed_recording(&state, doc.text)))
 }
 
@@ -851,7 +902,7 @@ fn submit_job(state: &AppState, req: SimulateRequest, body: &str) -> Result<Resp
         let result = tokio::task::spawn_blocking(move || {
             let _permit = permit;
             let report = |p: BatchProgress| worker.set_progress(p.done_runs);
-            st2.in_batch_pool(|| run_simulation(&st2, &req, &report))
+            st2.in_batch_pool(|| run_simulation(&st2, true, &req, &report))
         })
         .await;
         match result {

@@ -69,6 +69,8 @@ pub const ROUTES: &[(&str, &str)] = &[
     ("post", "/api/surfaces"),
     ("post", "/api/lmi"),
     ("post", "/api/delay"),
+    ("post", "/api/export/cvxpy"),
+    ("post", "/api/export/yalmip"),
     ("post", "/api/simulate"),
     ("post", "/api/jobs"),
     ("get", "/api/jobs/{id}"),
@@ -223,10 +225,15 @@ impl AppState {
     ) -> std::io::Result<Self> {
         let data_dir = data_dir.into();
         std::fs::create_dir_all(&data_dir)?;
-        let recordings = RecordingStore::open(data_dir.join("recordings"), limits.recordings)?;
+        let recordings = RecordingStore::open_unswept(data_dir.join("recordings"), limits.recordings)?;
         // The store refuses a file that is not its own, naming it (never overwrites it).
         let (store, interrupted) =
             crate::store::Store::open(&data_dir.join("studio.db")).map_err(|e| std::io::Error::other(e.to_string()))?;
+        // The stored jobs' recordings go with their jobs, not with the directory's retention.
+        for id in store.recording_ids().map_err(|e| std::io::Error::other(e.to_string()))? {
+            recordings.own(&id);
+        }
+        recordings.enforce_retention()?;
         if !interrupted.is_empty() {
             tracing::warn!(
                 jobs = interrupted.len(),
@@ -460,6 +467,8 @@ pub fn router(state: AppState) -> Router {
         .route("/surfaces", post(handlers::surfaces))
         .route("/lmi", post(handlers::lmi))
         .route("/delay", post(handlers::delay))
+        .route("/export/cvxpy", post(handlers::export_cvxpy))
+        .route("/export/yalmip", post(handlers::export_yalmip))
         .route("/simulate", post(handlers::simulate))
         .route("/jobs", post(handlers::create_job))
         .route("/jobs/{id}", get(handlers::job_status))

@@ -102,6 +102,19 @@ fn paths() -> Value {
             "description": "For tau_d = 0 the exact stable intervals come from the imaginary-axis crossings; `certified` has one entry per criterion (jensen_constant_delay, wirtinger_constant_delay, jensen_rcc_time_varying_delay, wirtinger_rcc_time_varying_delay; the two time-varying ones only when tau_d > 0 or \"unknown\"). `h_max` means every delay in [0, h_max]; intervals away from 0 are listed in `intervals`.",
             "requestBody": json_body("DelayRequest", "A, Ad, the delay rate and the range"),
             "responses": with_errors(json_ok("200", "The delay chart", "DelayChart"), BODY_ERRORS) } }));
+    for (format, language, media, solver) in [
+        ("cvxpy", "Python (numpy, CVXPY, Clarabel)", "text/x-python", "Clarabel through CVXPY"),
+        ("yalmip", "MATLAB/Octave (YALMIP)", "text/x-matlab", "YALMIP's SDP solver"),
+    ] {
+        m.insert(format!("/api/export/{format}"), json!({ "post": {
+            "operationId": format!("export_{format}"),
+            "summary": format!("Every LMI of the design as a stand-alone {language} script a reviewer can re-run"),
+            "description": format!("Designs (never from the cache), then writes every LMI the design result reports — the observer (17), (37) at the chosen φ2d, the LK condition (38) and every delay-dependent criterion at its h — with the studio's data, equilibration and margin program (SPEC §7), solved with {solver}. The script prints a comparison with the studio's verdicts and, as its last line, one JSON object mapping each criterion (`observer_lmi_17_corrected`, `sliding_paper_37_corrected`, `sliding_lk_delay_independent`, and `observer.delay_chart.<criterion>`, `sliding.delay_chart.<criterion>`, `sliding.delay_dependent.<criterion>`) to `{{feasible, margin}}`. `keep` is ignored."),
+            "requestBody": json_body("DesignRequest", "The design request"),
+            "responses": with_errors(json!({ "200": { "description": "The script (served as an attachment)",
+                "headers": { "Content-Disposition": { "schema": { "type": "string" } } },
+                "content": { media: { "schema": { "type": "string" } } } } }), BODY_ERRORS) } }));
+    }
     m.insert("/api/simulate".into(), json!({ "post": {
             "operationId": "simulate", "summary": "Design and simulate a small batch synchronously; writes a Rerun recording",
             "description": "Limited to `limits.max_sync_runs` runs and `limits.max_sync_steps` integration steps (see /api/health); larger batches get 422 and belong in POST /api/jobs.",

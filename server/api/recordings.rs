@@ -9,8 +9,14 @@
 //!   (the rename is atomic on POSIX), so a reader never sees half a recording.
 //! - Retention: after every write, the oldest recordings are deleted until at most
 //!   [`RetentionLimits::max_count`] files and [`RetentionLimits::max_bytes`] bytes remain
-//!   (the newest recording is always kept, even if it alone exceeds the byte limit).
+//!   (the newest recording is always kept, even if it alone exceeds the byte limit). The
+//!   limits apply to the recordings nobody else owns (those of `POST /api/simulate`): a
+//!   recording **owned** by a stored job ([`RecordingStore::own`]) is neither counted nor
+//!   deleted here — it lives as long as its job, whose retention is the store's
+//!   (`max_finished_jobs`), so a finished job in the history never loses its recording to a
+//!   burst of synchronous simulations.
 
+use std::collections::HashSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -91,12 +97,16 @@ pub struct RecordingStore {
     limits: RetentionLimits,
     /// Serialises retention sweeps (writes themselves need no lock: names are unique).
     sweep: Mutex<()>,
+    /// Recordings owned by stored jobs: outside the sweep (see the module doc).
+    owned: Mutex<HashSet<RecordingId>>,
 }
 
 impl RecordingStore {
     /// Open (creating it if needed) `dir` as the recording directory and remove temporary
-    /// files a previous process left behind.
-    pub fn open(dir: impl Into<PathBuf>, limits: RetentionLimits) -> std::io::Result<Self> {
+    /// files a previous process left behind. Nothing is deleted yet: the caller marks the
+    /// recordings its store owns ([`RecordingStore::own`]), then calls
+    /// [`RecordingStore::enforce_retention`].
+    pub fn open_unswept(dir: impl Into<PathBuf>, limits: RetentionLimits) -> std::io::Result<Self> {
         let dir = dir.into();
         std::fs::create_dir_all(&dir)?;
         for entry in std::fs::read_dir(&dir)? {
@@ -106,7 +116,25 @@ impl RecordingStore {
                 let _ = std::fs::remove_file(entry.path());
             }
         }
-        let store = Self { dir, limits, sweep: Mutex::new(()) };
+        Ok(Self { dir, limits, sweep: Mutex::new(()), owned: Mutex::new(HashSet::new()) })
+    }
+
+    /// Mark a recording as owned by a stored job (kept outside the sweep). Ids that are not
+    /// of the recording form are ignored.
+    pub fn own(&self, raw_id: &str) {
+        if let Some(id) = RecordingId::parse(raw_id) {
+            self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).insert(id);
+        }
+    }
+
+    fn is_owned(&self, id: &RecordingId) -> bool {
+        self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).contains(id)
+    }
+
+    /// [`RecordingStore::open_unswept`], then the retention sweep (a directory no store owns
+    /// recordings in).
+    pub fn open(dir: impl Into<PathBuf>, limits: RetentionLimits) -> std::io::Result<Self> {
+        let store = Self::open_unswept(dir, limits)?;
         store.enforce_retention()?;
         Ok(store)
     }
@@ -133,8 +161,12 @@ impl RecordingStore {
         path.is_file().then_some(path)
     }
 
-    /// Delete a recording (history's delete); whether there was one.
+    /// Delete a recording (history's delete, a job's retention); whether there was one. It is
+    /// no longer owned.
     pub fn delete(&self, raw_id: &str) -> bool {
+        if let Some(id) = RecordingId::parse(raw_id) {
+            self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).remove(&id);
+        }
         self.find(raw_id).is_some_and(|p| std::fs::remove_file(p).is_ok())
     }
 
@@ -142,6 +174,16 @@ impl RecordingStore {
     /// and must create the file there; it is then renamed to its final name and retention is
     /// enforced. Returns the new id.
     pub fn store<E>(&self, write: impl FnOnce(&Path) -> Result<(), E>) -> Result<RecordingId, StoreError<E>> {
+        self.store_as(false, write)
+    }
+
+    /// [`RecordingStore::store`], the new recording owned (by a job about to be stored) when
+    /// `owned`: it is marked before the sweep runs.
+    pub fn store_as<E>(
+        &self,
+        owned: bool,
+        write: impl FnOnce(&Path) -> Result<(), E>,
+    ) -> Result<RecordingId, StoreError<E>> {
         let id = RecordingId::random().map_err(StoreError::Io)?;
         let tmp = self.dir.join(format!(".tmp-{id}.{EXTENSION}"));
         if let Err(e) = write(&tmp) {
@@ -149,6 +191,9 @@ impl RecordingStore {
             return Err(StoreError::Write(e));
         }
         let fin = self.path_of(id);
+        if owned {
+            self.own(&id.to_string());
+        }
         if let Err(e) = std::fs::rename(&tmp, &fin) {
             let _ = std::fs::remove_file(&tmp);
             return Err(StoreError::Io(e));
@@ -157,9 +202,10 @@ impl RecordingStore {
         Ok(id)
     }
 
-    /// Store `bytes` as a new recording (written to a temporary file, then renamed).
-    pub fn store_bytes(&self, bytes: &[u8]) -> std::io::Result<RecordingId> {
-        self.store(|p| {
+    /// Store `bytes` as a new recording (written to a temporary file, then renamed), owned by
+    /// a job when `owned` (see [`RecordingStore::store_as`]).
+    pub fn store_bytes(&self, owned: bool, bytes: &[u8]) -> std::io::Result<RecordingId> {
+        self.store_as(owned, |p| {
             use std::io::Write;
             let mut f = std::fs::File::create(p)?;
             f.write_all(bytes)?;
@@ -189,10 +235,11 @@ impl RecordingStore {
         Ok(out)
     }
 
-    /// Delete the oldest recordings until the limits hold (always keeping the newest one).
+    /// Delete the oldest recordings nobody owns until the limits hold for them (always keeping
+    /// the newest one).
     pub fn enforce_retention(&self) -> std::io::Result<()> {
         let _guard = self.sweep.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        let files = self.list()?;
+        let files: Vec<_> = self.list()?.into_iter().filter(|(id, _, _)| !self.is_owned(id)).collect();
         let mut count = files.len();
         let mut bytes: u64 = files.iter().map(|f| f.1).sum();
         for (id, len, _) in &files {
@@ -251,7 +298,7 @@ mod tests {
         let store = RecordingStore::open(dir.path(), RetentionLimits { max_count: 3, max_bytes: 1 << 20 }).unwrap();
         let mut ids = Vec::new();
         for i in 0..5u8 {
-            ids.push(store.store_bytes(&[i; 10]).unwrap());
+            ids.push(store.store_bytes(false, &[i; 10]).unwrap());
             // distinct modification times
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
@@ -263,5 +310,38 @@ mod tests {
         let store = RecordingStore::open(dir.path(), RetentionLimits { max_count: 10, max_bytes: 15 }).unwrap();
         let left: Vec<_> = store.list().unwrap().into_iter().map(|f| f.0).collect();
         assert_eq!(left, vec![ids[4]]);
+    }
+
+    /// A recording owned by a job survives any number of later unowned ones, and is counted
+    /// against nothing; once deleted (its job gone) it is no longer owned.
+    #[test]
+    fn owned_recordings_are_outside_the_sweep() {
+        let dir = tempfile::tempdir().unwrap();
+        let limits = RetentionLimits { max_count: 2, max_bytes: 1 << 20 };
+        let store = RecordingStore::open(dir.path(), limits).unwrap();
+        let job = store.store_bytes(true, &[7; 10]).unwrap();
+        let mut free = Vec::new();
+        for i in 0..5u8 {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            free.push(store.store_bytes(false, &[i; 10]).unwrap());
+        }
+        let mut left: Vec<_> = store.list().unwrap().into_iter().map(|f| f.0.to_string()).collect();
+        left.sort();
+        let mut want = vec![job.to_string(), free[3].to_string(), free[4].to_string()];
+        want.sort();
+        assert_eq!(left, want, "the job's recording and the 2 newest free ones");
+        // Reopened without the store's ownership, the directory is swept like any other;
+        // with it (open_unswept + own + sweep, as AppState does) the job's recording stays.
+        let again =
+            RecordingStore::open_unswept(dir.path(), RetentionLimits { max_count: 1, max_bytes: 1 << 20 }).unwrap();
+        again.own(&job.to_string());
+        again.enforce_retention().unwrap();
+        let mut left: Vec<_> = again.list().unwrap().into_iter().map(|f| f.0.to_string()).collect();
+        left.sort();
+        let mut want = vec![job.to_string(), free[4].to_string()];
+        want.sort();
+        assert_eq!(left, want);
+        assert!(again.delete(&job.to_string()));
+        assert!(!again.is_owned(&job));
     }
 }

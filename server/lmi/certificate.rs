@@ -32,6 +32,7 @@
 //! point is an independent certificate on its own.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
@@ -127,6 +128,39 @@ pub struct LmiResult {
     pub notes: Vec<String>,
     /// Criterion-specific numbers (phi2d, mu1, mu2, tau_d, h, solves, …).
     pub params: BTreeMap<String, f64>,
+    /// The problem this result was solved and checked on (not serialised): what the exports
+    /// of [`crate::export`] rebuild in CVXPY and YALMIP.
+    #[serde(skip)]
+    pub source: SourceProblem,
+}
+
+/// The [`LmiProblem`] an [`LmiResult`] was solved from, kept beside it so that an export
+/// rebuilds exactly the LMI that was certified (the φ2d of the search, the h of a bisection)
+/// rather than a re-derivation of it. Provenance, not a value: two results compare equal
+/// whatever their sources (a result read back from JSON has none).
+#[derive(Clone, Default)]
+pub struct SourceProblem(pub Option<Arc<LmiProblem>>);
+
+impl SourceProblem {
+    /// The problem, if the result was solved in this process.
+    pub fn get(&self) -> Option<&LmiProblem> {
+        self.0.as_deref()
+    }
+}
+
+impl PartialEq for SourceProblem {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for SourceProblem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.0 {
+            Some(p) => write!(f, "SourceProblem({} LMIs)", p.lmis.len()),
+            None => f.write_str("SourceProblem(none)"),
+        }
+    }
 }
 
 impl LmiResult {
@@ -148,6 +182,7 @@ impl LmiResult {
             solve_ms: 0.0,
             notes: vec![note.into()],
             params: BTreeMap::new(),
+            source: SourceProblem::default(),
         }
     }
 }
@@ -317,6 +352,7 @@ pub fn certify(criterion: &str, p: &LmiProblem, sol: Solution, settings: &LmiSet
         solve_ms: sol.solve_ms,
         notes,
         params: BTreeMap::new(),
+        source: SourceProblem(ran.then(|| Arc::new(p.clone()))),
     }
 }
 

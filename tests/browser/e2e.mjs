@@ -715,6 +715,17 @@ try {
     page.click('#btn-design'),
   ]);
   const pinnedReport = await pinResp.json();
+  // The export buttons: the CVXPY script of the design in the form, saved under the name the
+  // server gives, holding one data entry per LMI the design reports.
+  const [pyDownload] = await Promise.all([page.waitForEvent('download', { timeout: 120_000 }), page.click('#btn-export-cvxpy')]);
+  const pyPath = path.join(downloadsDir, pyDownload.suggestedFilename());
+  await pyDownload.saveAs(pyPath);
+  const py = fs.readFileSync(pyPath, 'utf8');
+  const lmiCount = 3 + (pinnedReport.sliding.delay_dependent ? 1 : 0)
+    + (pinnedReport.observer.delay_chart?.certified ?? []).filter(c => c.result.status !== 'unsolved').length
+    + (pinnedReport.sliding.delay_chart?.certified ?? []).filter(c => c.result.status !== 'unsolved').length;
+  check(/^Trade-off_[A-Za-z0-9_-]*_lmis\.py$/.test(pyDownload.suggestedFilename()) && py.startsWith('#!/usr/bin/env python3') && py.split('json.loads(r"""').length - 1 === lmiCount,
+    `"CVXPY script" saves ${pyDownload.suggestedFilename()} with ${py.split('json.loads(r"""').length - 1} LMIs (the design reports ${lmiCount})`);
   await page.click('#btn-pin');
   check(await page.isHidden('#sec-compare'), 'one design pinned and the same one shown: no comparison yet');
 
