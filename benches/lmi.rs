@@ -49,7 +49,7 @@ fn main() {
             if kkt == KktSolver::Qdldl && r > 16 {
                 continue; // minutes per solve (the 30 s limit stopped it after 4 iterations)
             }
-            let settings = LmiSettings::builder().kkt_solver(kkt).kkt_threads(threads).time_limit_s(600.0).build();
+            let settings = LmiSettings::builder().kkt_solver(kkt).kkt_threads(threads).time_limit_secs(600.0).build();
             let reps = match r {
                 0..=8 => 20,
                 9..=16 => 5,

@@ -16,8 +16,9 @@ use crate::gains::{self, Case, GainNorms, Gains};
 use crate::linalg::{norm2, serde_rows};
 use crate::lmi::{self, DelayBoundResult, LmiResult, SlidingData};
 use crate::observer::{self, ObserverReport};
+use crate::params::{CaseChoice, Constants};
 use crate::plant::Plant;
-use crate::request::{CaseChoice, Constants, DesignRequest};
+use crate::request::DesignRequest;
 use crate::surface::{self, Surface, SurfaceError};
 
 /// Grid of each criterion's scan in the design's delay charts (the stand-alone

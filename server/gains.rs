@@ -23,8 +23,8 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::linalg::{norm2, pinv};
+use crate::params::GainRule;
 use crate::plant::Plant;
-use crate::request::GainRule;
 
 /// Case 1 (matched) or Case 2 (mismatched).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

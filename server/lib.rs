@@ -35,6 +35,7 @@ pub mod export;
 pub mod gains;
 pub mod lmi;
 pub mod observer;
+pub mod params;
 pub mod plant;
 pub mod request;
 pub mod surface;

@@ -6,7 +6,7 @@
 //! Moore–Penrose pseudo-inverse, eigenvalues and the matrix exponential, plus the serde
 //! representation of matrices used in every JSON contract (nested row-major arrays).
 
-use nalgebra::{Complex, DMatrix, DVector, Dyn, SVD, Schur, SymmetricEigen};
+use nalgebra::{Complex, DMatrix, Dyn, SVD, Schur, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 /// Iteration cap for nalgebra's iterative decompositions (SVD, Schur, symmetric eigen):
@@ -149,17 +149,6 @@ pub fn null_space(m: &DMatrix<f64>) -> DMatrix<f64> {
 /// Orthonormal basis (columns) of the left null space {v : vᵀM = 0}.
 pub fn left_null_space(m: &DMatrix<f64>) -> DMatrix<f64> {
     null_space(&m.transpose())
-}
-
-/// Orthonormal basis (columns) of range M.
-pub fn range_basis(m: &DMatrix<f64>) -> DMatrix<f64> {
-    let (r, c) = m.shape();
-    if r == 0 || c == 0 {
-        return DMatrix::zeros(r, 0);
-    }
-    let rank = numerical_rank(m).rank;
-    let (u, _, _) = full_svd(m);
-    u.columns(0, rank).into_owned()
 }
 
 /// Moore–Penrose pseudo-inverse with the rank tolerance of [`numerical_rank`].
@@ -311,43 +300,6 @@ pub mod serde_rows {
     }
 }
 
-/// serde adapter for `Option<DMatrix<f64>>` as nested row-major arrays or `null`.
-pub mod serde_rows_opt {
-    use nalgebra::DMatrix;
-    use serde::{Deserialize, Deserializer, Serializer, de::Error as _};
-
-    /// Serialize as a list of rows, or `null`.
-    pub fn serialize<S: Serializer>(m: &Option<DMatrix<f64>>, s: S) -> Result<S::Ok, S::Error> {
-        match m {
-            Some(m) => super::serde_rows::serialize(m, s),
-            None => s.serialize_none(),
-        }
-    }
-
-    /// Deserialize from a list of rows or `null`.
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<DMatrix<f64>>, D::Error> {
-        let rows: Option<Vec<Vec<f64>>> = Option::deserialize(d)?;
-        rows.map(|r| super::from_rows(&r).map_err(D::Error::custom)).transpose()
-    }
-}
-
-/// serde adapter: `DVector<f64>` as a flat array.
-pub mod serde_vec {
-    use nalgebra::DVector;
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    /// Serialize as a flat list.
-    pub fn serialize<S: Serializer>(v: &DVector<f64>, s: S) -> Result<S::Ok, S::Error> {
-        s.collect_seq(v.iter())
-    }
-
-    /// Deserialize from a flat list.
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<DVector<f64>, D::Error> {
-        let v: Vec<f64> = Vec::deserialize(d)?;
-        Ok(DVector::from_vec(v))
-    }
-}
-
 /// Build a matrix from row-major rows; rows must have equal length.
 ///
 /// An empty list gives a 0×0 matrix; `[[]]`-style empty rows give r×0.
@@ -358,11 +310,6 @@ pub fn from_rows(rows: &[Vec<f64>]) -> Result<DMatrix<f64>, String> {
         return Err(format!("row {} has {} entries, row 1 has {}", i + 1, row.len(), c));
     }
     Ok(DMatrix::from_fn(r, c, |i, j| rows[i][j]))
-}
-
-/// Vector from a column matrix helper: `DVector` of a slice.
-pub fn vec_of(v: &[f64]) -> DVector<f64> {
-    DVector::from_column_slice(v)
 }
 
 #[cfg(test)]

@@ -206,6 +206,19 @@ async fn openapi_describes_every_route() {
         }
     }
     assert_eq!(documented, api::ROUTES.len());
+    // The job's 202 links to the job routes by operationId, each of which exists.
+    let links = &paths["/api/jobs"]["post"]["responses"]["202"]["links"];
+    let ids: Vec<&str> = paths
+        .values()
+        .flat_map(|item| item.as_object().unwrap().values())
+        .filter_map(|op| op["operationId"].as_str())
+        .collect();
+    for name in ["status", "events", "restart"] {
+        let link = &links[name];
+        assert_eq!(link["parameters"]["id"], "$response.body#/id", "{name}");
+        let op = link["operationId"].as_str().unwrap();
+        assert!(ids.contains(&op), "link {name} names {op}, which is no operation");
+    }
     // Every $ref resolves.
     fn refs(v: &Value, out: &mut Vec<String>) {
         match v {

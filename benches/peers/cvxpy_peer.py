@@ -53,7 +53,7 @@ class Studio:
 
     def lmi(self, J, Jd):
         body = json.dumps(
-            {"criterion": "observer_17", "J": J.tolist(), "Jd": Jd.tolist(), "settings": {"time_limit_s": 60}}
+            {"criterion": "observer_17", "J": J.tolist(), "Jd": Jd.tolist(), "settings": {"time_limit_secs": 60}}
         )
         t0 = time.perf_counter()
         self.conn.request("POST", "/api/lmi", body, {"Content-Type": "application/json"})

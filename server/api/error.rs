@@ -124,7 +124,9 @@ pub enum ApiError {
         /// The limit in seconds.
         secs: u64,
     },
-    /// A fault of the server itself, never of the input.
+    /// A fault of the server itself, never of the input. Its text is for the server's log
+    /// only: the response says that the fault is the studio's and gives a reference to the
+    /// log line ([`ApiError::problem`]), never the internal message.
     #[error("internal error: {0}")]
     Internal(String),
 }
@@ -183,13 +185,28 @@ impl ApiError {
             ApiError::Invalid { field, .. } if !field.is_empty() => Some(field.clone()),
             _ => None,
         };
+        let detail = match self {
+            ApiError::Internal(_) => format!(
+                "the studio failed while answering; nothing is wrong with the request. The cause is in the server's log under reference {}",
+                self.reference()
+            ),
+            _ => self.to_string(),
+        };
         Problem {
             kind: format!("urn:ftsmc-studio:problem:{slug}"),
             title: title.to_owned(),
             status: self.status().as_u16(),
-            detail: self.to_string(),
+            detail,
             field,
         }
+    }
+
+    /// A short reference tying a response to its log line: the first 8 hex digits of the
+    /// SHA-256 of the error's text (the same text gives the same reference).
+    pub fn reference(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let digest = Sha256::digest(self.to_string().as_bytes());
+        digest.iter().take(4).map(|b| format!("{b:02x}")).collect()
     }
 }
 
@@ -197,7 +214,7 @@ impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let status = self.status();
         if status.is_server_error() && !matches!(self, ApiError::Busy | ApiError::Timeout { .. }) {
-            tracing::error!(error = %self, "internal error");
+            tracing::error!(error = %self, reference = %self.reference(), "internal error");
         }
         let mut response = (status, Json(self.problem())).into_response();
         let headers = response.headers_mut();
@@ -230,6 +247,38 @@ impl From<crate::design::DesignError> for ApiError {
     }
 }
 
+impl From<crate::sim::SimRequestError> for ApiError {
+    fn from(e: crate::sim::SimRequestError) -> Self {
+        ApiError::invalid(e.field(), e.to_string())
+    }
+}
+
+impl From<crate::sim::SimError> for ApiError {
+    fn from(e: crate::sim::SimError) -> Self {
+        ApiError::invalid(e.field().unwrap_or("simulation"), e.to_string())
+    }
+}
+
+impl From<crate::lmi::criteria::InputError> for ApiError {
+    fn from(e: crate::lmi::criteria::InputError) -> Self {
+        ApiError::invalid(e.field, e.message)
+    }
+}
+
+impl From<crate::lmi::SettingsError> for ApiError {
+    fn from(e: crate::lmi::SettingsError) -> Self {
+        let message = e.to_string();
+        ApiError::invalid(e.field, message)
+    }
+}
+
+/// The store failing is the studio's fault, never the request's.
+impl From<crate::store::StoreError> for ApiError {
+    fn from(e: crate::store::StoreError) -> Self {
+        ApiError::Internal(format!("the store: {e}"))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -240,5 +289,26 @@ mod tests {
         assert_eq!(ApiError::invalid("a", "b").problem().field.as_deref(), Some("a"));
         assert_eq!(ApiError::Busy.status(), 503);
         assert_eq!(ApiError::TooManyJobs { queued: 1, limit: 1 }.status(), 429);
+    }
+
+    /// A 500 tells the client that the fault is the studio's and how to find it in the log,
+    /// never the internal message (a path, a SQLite error, a panic's text).
+    #[test]
+    fn a_500_carries_a_reference_not_the_internal_text() {
+        let e = ApiError::Internal("the store: disk I/O error at /srv/data/studio.db".into());
+        let p = e.problem();
+        assert_eq!(p.status, 500);
+        assert!(!p.detail.contains("studio.db") && !p.detail.contains("disk"), "{}", p.detail);
+        let reference = e.reference();
+        assert_eq!(reference.len(), 8);
+        assert!(reference.chars().all(|c| c.is_ascii_hexdigit()));
+        assert!(p.detail.ends_with(&format!("reference {reference}")), "{}", p.detail);
+        assert_eq!(
+            ApiError::Internal("the store: disk I/O error at /srv/data/studio.db".into()).reference(),
+            reference
+        );
+        assert_ne!(ApiError::Internal("another fault".into()).reference(), reference);
+        // Every other error keeps its own words.
+        assert_eq!(ApiError::invalid("plant.B", "plant.B: expected 3×1").problem().detail, "plant.B: expected 3×1");
     }
 }

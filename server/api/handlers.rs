@@ -132,7 +132,7 @@ enum Mode {
 }
 
 fn simulate_request(dto: SimulateRequestDto, limits: &Limits, mode: Mode) -> Result<SimulateRequest, ApiError> {
-    let req = SimulateRequest::from_dto(dto, limits.max_n).map_err(|e| ApiError::invalid(e.field(), e.to_string()))?;
+    let req = SimulateRequest::from_dto(dto, limits.max_n)?;
     let runs = req.simulation.total_runs();
     let steps = req.simulation.total_steps();
     let (max_runs, max_steps, hint) = match mode {
@@ -179,8 +179,7 @@ fn run_simulation(
     req: &SimulateRequest,
     progress: &(dyn Fn(BatchProgress) + Sync),
 ) -> Result<SimulationDoc, ApiError> {
-    let mut outcome = sim::simulate(req, progress)
-        .map_err(|e| ApiError::invalid(e.field().unwrap_or("simulation"), e.to_string()))?;
+    let mut outcome = sim::simulate(req, progress)?;
     let bytes = crate::record::rrd_bytes(&outcome)
         .map_err(|e| ApiError::Internal(format!("cannot build the recording: {e}")))?;
     let id = state.recordings().store_bytes(for_job, &bytes).map_err(|e| ApiError::Internal(e.to_string()))?;
@@ -675,11 +674,11 @@ const MAX_D_CAP: f64 = 1e4;
 fn lmi_settings(s: Option<LmiSettings>) -> Result<LmiSettings, ApiError> {
     let mut s = s.unwrap_or_default();
     s.verbose = false;
-    s.validate().map_err(|e| ApiError::invalid(e.field.clone(), e.to_string()))?;
-    if !(s.time_limit_s <= MAX_SOLVE_SECS) {
+    s.validate()?;
+    if !(s.time_limit_secs <= MAX_SOLVE_SECS) {
         return Err(ApiError::invalid(
-            "settings.time_limit_s",
-            format!("settings.time_limit_s must be ≤ {MAX_SOLVE_SECS}"),
+            "settings.time_limit_secs",
+            format!("settings.time_limit_secs must be ≤ {MAX_SOLVE_SECS}"),
         ));
     }
     if s.max_iter > MAX_SOLVER_ITERS {
@@ -694,7 +693,8 @@ fn lmi_settings(s: Option<LmiSettings>) -> Result<LmiSettings, ApiError> {
     Ok(s)
 }
 
-/// Parse a square pair (X n×n, Xd n×n), finite, n ≤ max_n.
+/// Parse a square pair (X n×n, Xd n×n), finite, n ≤ max_n: the matrices are read here, the
+/// rules are the criteria's own ([`crate::lmi::criteria`]).
 fn square_pair(
     names: (&str, &str),
     x: &MatrixInput,
@@ -709,38 +709,8 @@ fn square_pair(
     let ad = to(xdn, xd)?;
     check_dims(xn, &a, max_n)?;
     check_dims(xdn, &ad, max_n)?;
-    if a.nrows() == 0 || a.nrows() != a.ncols() {
-        return Err(ApiError::invalid(
-            xn,
-            format!("{xn}: expected a non-empty square matrix, got {}×{}", a.nrows(), a.ncols()),
-        ));
-    }
-    if ad.shape() != a.shape() {
-        return Err(ApiError::invalid(
-            xdn,
-            format!(
-                "{xdn}: expected a {n}×{n} matrix (the shape of {xn}), got {}×{}",
-                ad.nrows(),
-                ad.ncols(),
-                n = a.nrows()
-            ),
-        ));
-    }
-    for (name, m) in [(xn, &a), (xdn, &ad)] {
-        if let Some((k, v)) = m.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            let (r, c) = (k % m.nrows() + 1, k / m.nrows() + 1);
-            return Err(ApiError::invalid(name, format!("{name}: entry ({r}, {c}) is not finite ({v})")));
-        }
-    }
+    crate::lmi::criteria::square_pair(names, &a, &ad)?;
     Ok((a, ad))
-}
-
-fn check_tau(tau_d: f64) -> Result<(), ApiError> {
-    if tau_d.is_finite() && (0.0..1.0).contains(&tau_d) {
-        Ok(())
-    } else {
-        Err(ApiError::invalid("tau_d", format!("tau_d: must be in [0, 1) (|d'(t)| ≤ τD < 1), got {tau_d}")))
-    }
 }
 
 fn check_bisection(tol_secs: f64, d_cap: f64) -> Result<(), ApiError> {
@@ -767,19 +737,19 @@ pub(super) async fn lmi(
     let response = match dto {
         LmiRequestDto::DelayIndependent { A, Ad, tau_d, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
-            check_tau(tau_d)?;
+            crate::lmi::criteria::tau(tau_d)?;
             let s = lmi_settings(settings)?;
             serde_json::to_value(on_cpu(&state, move || lmi::lk_delay_independent(&a, &ad, tau_d, &s)).await?)
         }
         LmiRequestDto::Observer17 { J, Jd, tau_d, settings } => {
             let (j, jd) = square_pair(("J", "Jd"), &J, &Jd, max_n)?;
-            check_tau(tau_d)?;
+            crate::lmi::criteria::tau(tau_d)?;
             let s = lmi_settings(settings)?;
             serde_json::to_value(on_cpu(&state, move || lmi::observer_lmi(&j, &jd, tau_d, &s)).await?)
         }
         LmiRequestDto::DelayDependent { A, Ad, h, tau_d, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
-            check_tau(tau_d)?;
+            crate::lmi::criteria::tau(tau_d)?;
             if !(h.is_finite() && h > 0.0 && h <= MAX_D_CAP) {
                 return Err(ApiError::invalid(
                     "h",
@@ -791,7 +761,7 @@ pub(super) async fn lmi(
         }
         LmiRequestDto::MaxDelayJensen { A, Ad, tau_d, tol_secs, d_cap, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
-            check_tau(tau_d)?;
+            crate::lmi::criteria::tau(tau_d)?;
             check_bisection(tol_secs, d_cap)?;
             let s = lmi_settings(settings)?;
             serde_json::to_value(
@@ -800,7 +770,7 @@ pub(super) async fn lmi(
         }
         LmiRequestDto::SlidingLk { A, Ad, D, E, Dd, Ed, tau_d, settings } => {
             let data = sliding_data(&A, &Ad, &D, &E, &Dd, &Ed, max_n)?;
-            check_tau(tau_d)?;
+            crate::lmi::criteria::tau(tau_d)?;
             let s = lmi_settings(settings)?;
             serde_json::to_value(on_cpu(&state, move || lmi::sliding_lk_delay_independent(&data, tau_d, &s)).await?)
         }
@@ -837,10 +807,10 @@ pub(super) async fn delay(
     }
     let req = crate::delay::DelayRequest::try_from(dto)?;
     check_dims("A", &req.a, state.limits().max_n)?;
-    if req.spec.lmi.time_limit_s > MAX_SOLVE_SECS || req.spec.lmi.max_iter > MAX_SOLVER_ITERS {
+    if req.spec.lmi.time_limit_secs > MAX_SOLVE_SECS || req.spec.lmi.max_iter > MAX_SOLVER_ITERS {
         return Err(ApiError::invalid(
             "settings",
-            format!("settings: time_limit_s ≤ {MAX_SOLVE_SECS} and max_iter ≤ {MAX_SOLVER_ITERS}"),
+            format!("settings: time_limit_secs ≤ {MAX_SOLVE_SECS} and max_iter ≤ {MAX_SOLVER_ITERS}"),
         ));
     }
     let chart = on_cpu(&state, move || crate::delay::delay_chart(&req.a, &req.ad, None, &req.spec)).await?;
@@ -987,7 +957,7 @@ fn stored(state: &AppState, id: &str) -> Result<Option<crate::store::StoredItem>
     if super::recordings::parse_hex128(id).is_none() {
         return Ok(None);
     }
-    state.store().get(id).map_err(|e| ApiError::Internal(e.to_string()))
+    Ok(state.store().get(id)?)
 }
 
 /// A stored job's status document, as `GET /api/jobs/{id}` gives a live one.
@@ -1061,8 +1031,7 @@ pub(super) async fn history(
         return Err(ApiError::invalid("kind", format!("kind must be \"job\" or \"design\", got {k:?}")));
     }
     let limit = q.limit.unwrap_or(50).clamp(1, 500);
-    let (items, more) =
-        state.store().history(q.kind.as_deref(), limit, q.before).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let (items, more) = state.store().history(q.kind.as_deref(), limit, q.before)?;
     let next = if more { items.last().map(|i| i.created_at) } else { None };
     Ok(Json(json!({ "items": items, "next_before": next })).into_response())
 }
@@ -1103,7 +1072,7 @@ pub(super) async fn delete_history_item(
     if super::recordings::parse_hex128(&id).is_none() {
         return Err(ApiError::not_found(format!("history item {id}")));
     }
-    let rec = state.store().delete(&id).map_err(|e| ApiError::Internal(e.to_string()))?;
+    let rec = state.store().delete(&id)?;
     let Some(rec) = rec else { return Err(ApiError::not_found(format!("history item {id}"))) };
     let recording_deleted = rec.as_deref().is_some_and(|r| state.recordings().delete(r));
     state.jobs().forget(&id);

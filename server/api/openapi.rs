@@ -126,7 +126,14 @@ fn paths() -> Value {
             "requestBody": json_body("SimulateRequest", "A design request with a `simulation` section"),
             "responses": with_errors(json!({ "202": { "description": "Accepted; `Location` is the status URL",
                 "headers": { "Location": { "schema": { "type": "string" } } },
-                "content": { "application/json": { "schema": { "$ref": "#/components/schemas/JobCreated" } } } } }),
+                "content": { "application/json": { "schema": { "$ref": "#/components/schemas/JobCreated" } } },
+                "links": {
+                    "status": { "operationId": "jobStatus", "parameters": { "id": "$response.body#/id" },
+                        "description": "The job's state, progress and (once finished) result" },
+                    "events": { "operationId": "jobEvents", "parameters": { "id": "$response.body#/id" },
+                        "description": "Its progress as server-sent events" },
+                    "restart": { "operationId": "restartJob", "parameters": { "id": "$response.body#/id" },
+                        "description": "Run its stored request again once it has finished" } } } }),
                 &[400, 413, 415, 422, 429, 500, 503]) } }));
     m.insert(
         "/api/jobs/{id}".into(),
@@ -179,6 +186,7 @@ fn paths() -> Value {
 
 fn schemas() -> Value {
     let num = json!({ "type": "number" });
+    let pos = json!({ "type": "number", "exclusiveMinimum": 0 });
     let opt_num = json!({ "type": ["number", "null"] });
     let matrix_ref = json!({ "$ref": "#/components/schemas/Matrix" });
     let mut m = serde_json::Map::new();
@@ -283,10 +291,12 @@ fn schemas() -> Value {
             "comparison": { "type": "array", "items": { "type": "object" } }, "chart_ms": num,
             "notes": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("LmiSettings".into(), json!({ "type": "object", "description": "Optional solver settings (all have defaults)", "properties": {
-            "margin_tol": num, "scalar_bound": num, "free_bound": num, "max_iter": { "type": "integer", "maximum": 1000 },
-            "time_limit_s": { "type": "number", "maximum": 60 }, "solver_tol": num,
+            "margin_tol": pos, "scalar_bound": pos, "free_bound": pos, "max_iter": { "type": "integer", "minimum": 1, "maximum": 1000 },
+            "time_limit_secs": { "type": "number", "exclusiveMinimum": 0, "maximum": 60, "description": "Seconds per solve; `time_limit_s` is accepted as its former name" }, "solver_tol": pos,
+            "phi2d_min": pos, "phi2d_max": pos, "phi2d_grid_points": { "type": "integer", "minimum": 1, "maximum": 1000 },
+            "phi2d_refine_iters": { "type": "integer", "minimum": 0, "maximum": 200 }, "verbose": { "type": "boolean" },
             "kkt_solver": { "enum": ["faer", "qdldl"], "default": "faer", "description": "clarabel's sparse LDLᵀ of the KKT systems (direct_solve_method)" },
-            "kkt_threads": { "type": "integer", "minimum": 0, "default": 1, "description": "threads inside one factorisation (0 = all cores); searches already run independent solves in parallel" } } }));
+            "kkt_threads": { "type": "integer", "minimum": 0, "maximum": 256, "default": 1, "description": "threads inside one factorisation (0 = all cores); searches already run independent solves in parallel" } } }));
     m.insert("LmiRequest".into(), json!({ "oneOf": [
             { "type": "object", "required": ["criterion", "A", "Ad"], "description": "Delay-independent LK stability of x' = A x + Ad x(t − d(t))",
               "properties": { "criterion": { "const": "delay_independent" }, "A": matrix_ref, "Ad": matrix_ref,
@@ -342,19 +352,31 @@ fn schemas() -> Value {
                 "reasons": { "type": "array", "items": { "type": "object", "properties": { "id": { "type": "string" }, "detail": { "type": "string" }, "margin": opt_num, "undecided": { "type": "boolean" } } } },
                 "warnings": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("Simulation".into(), json!({ "type": "object", "description": "The simulation section (see the README for every field and default)",
-            "additionalProperties": true, "properties": {
-                "horizon": { "type": "number", "description": "T (s)" }, "step": { "type": "number", "description": "RK4 step h (s)" },
+            "required": ["horizon", "step", "history"], "additionalProperties": false, "properties": {
+                "horizon": { "type": "number", "exclusiveMinimum": 0, "description": "T (s)" }, "step": { "type": "number", "exclusiveMinimum": 0, "description": "RK4 step h (s)" },
                 "controller": { "enum": ["ftsmc", "none"] },
-                "history": { "type": "object", "properties": { "x0": { "type": "array", "items": { "type": "number" } } } },
+                "history": { "type": "object", "additionalProperties": false, "properties": {
+                    "x0": { "type": "array", "items": { "type": "number" } },
+                    "samples": { "type": "array", "items": { "type": "array", "items": { "type": "number" } } } } },
+                "delta": { "type": "number", "minimum": 0 }, "sample_period": { "type": "number", "exclusiveMinimum": 0 },
+                "band": { "type": "number", "exclusiveMinimum": 0 }, "divergence_bound": { "type": "number", "exclusiveMinimum": 0 },
+                "max_trace_points": { "type": "integer", "minimum": 2, "maximum": 1000000 }, "record_every": { "type": "integer", "minimum": 1 },
+                "record_runs": { "type": "integer", "minimum": 0 }, "allow_invalid_design": { "type": "boolean" },
                 "observer_guess": { "type": "array", "items": { "type": "number" } },
                 "delay": { "description": "d(t); default constant d̄", "oneOf": [
                     { "type": "object", "required": ["kind", "d"], "additionalProperties": false,
                       "properties": { "kind": { "const": "constant" }, "d": { "type": "number", "minimum": 0 } } },
                     { "type": "object", "required": ["kind", "d0", "amplitude", "omega"], "additionalProperties": false,
                       "properties": { "kind": { "const": "sinusoidal" }, "d0": { "type": "number" }, "amplitude": { "type": "number" }, "omega": { "type": "number" } } } ] },
-                "scenarios": { "type": "array", "items": { "type": "object", "properties": {
-                    "uncertainty": { "type": "string" }, "disturbance": { "type": "string" }, "seed": { "type": "integer" } } } },
-                "monte_carlo": { "type": "object", "properties": { "runs": { "type": "integer" }, "seed": { "type": "integer" }, "x0_spread": { "type": "number" } } } } }));
+                "scenarios": { "type": "array", "items": { "type": "object", "additionalProperties": false, "properties": {
+                    "name": { "type": "string" },
+                    "uncertainty": { "enum": ["none", "sinusoidal", "random_constant", "random_piecewise", "adversarial"] },
+                    "delayed_uncertainty": { "enum": ["none", "sinusoidal", "random_constant", "random_piecewise", "adversarial"] },
+                    "disturbance": { "enum": ["none", "sinusoidal", "random", "adversarial"] },
+                    "seed": { "type": "integer", "minimum": 0 }, "omega": { "type": "number", "minimum": 0 },
+                    "switch_period": { "type": "number", "exclusiveMinimum": 0 } } } },
+                "monte_carlo": { "type": "object", "required": ["runs"], "additionalProperties": false, "properties": {
+                    "runs": { "type": "integer", "minimum": 1 }, "seed": { "type": "integer", "minimum": 0 }, "x0_spread": { "type": "number", "minimum": 0 } } } } }));
     m.insert("SimulateRequest".into(), json!({ "allOf": [ { "$ref": "#/components/schemas/DesignRequest" },
             { "type": "object", "required": ["simulation"], "properties": { "simulation": { "$ref": "#/components/schemas/Simulation" } } } ] }));
     m.insert("SimulationResult".into(), json!({ "type": "object", "additionalProperties": true, "properties": {

@@ -103,7 +103,7 @@ pub fn script(d: &DesignLmis<'_>, request_json: &str) -> String {
         super::num(st.free_bound),
         super::num(st.solver_tol),
         st.max_iter,
-        if st.time_limit_s.is_finite() { super::num(st.time_limit_s) } else { "float(\"inf\")".into() },
+        if st.time_limit_secs.is_finite() { super::num(st.time_limit_secs) } else { "float(\"inf\")".into() },
         st.kkt_solver.as_str(),
     ));
     s.push_str("# One entry per criterion: variables (with the scale c of X = c·X̂), LMIs (with the block\n");

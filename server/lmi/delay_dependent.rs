@@ -147,7 +147,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use super::certificate::{LmiResult, solve_and_certify};
-use super::criteria::{shaped, square, tau};
+use super::criteria::{square_pair, tau};
 use super::intervals::{Claim, DEFAULT_GRID, certified_intervals};
 use super::model::{Affine, BlockLmi, LmiProblem, MatVar, ScalarVar};
 use super::solve::LmiSettings;
@@ -194,9 +194,7 @@ pub struct DelayBoundResult {
 }
 
 fn check_pair(a: &DMatrix<f64>, ad: &DMatrix<f64>) -> Result<usize, String> {
-    let n = square("A", a)?;
-    shaped("Ad", ad, n, n)?;
-    Ok(n)
+    Ok(square_pair(("A", "Ad"), a, ad)?)
 }
 
 fn check_h(h: f64) -> Result<(), String> {
@@ -276,7 +274,7 @@ impl DelayRate {
     /// τD ∈ [0, 1) for a bounded rate.
     pub(crate) fn validate(&self) -> Result<(), String> {
         match self {
-            DelayRate::Bounded(t) => tau(*t),
+            DelayRate::Bounded(t) => Ok(tau(*t)?),
             DelayRate::Unknown => Ok(()),
         }
     }
@@ -812,7 +810,7 @@ pub fn max_delay_jensen(
     d_cap: f64,
 ) -> DelayBoundResult {
     let name = if tau_d == 0.0 { "jensen_constant_delay" } else { "jensen_rcc_time_varying_delay" };
-    if let Err(e) = check_pair(a, ad).and_then(|_| tau(tau_d)) {
+    if let Err(e) = check_pair(a, ad).and_then(|_| Ok(tau(tau_d)?)) {
         return bisect(name, Claim::UpTo, DelayRate::Bounded(tau_d), tol_secs, d_cap, |_| {
             LmiResult::invalid(name, e.clone())
         });

@@ -30,7 +30,7 @@
 //! with the solver, is **undecided** (`feasible: null`, `decided: false`), never infeasible.
 
 pub mod certificate;
-mod criteria;
+pub mod criteria;
 pub mod delay_dependent;
 pub mod intervals;
 pub mod model;

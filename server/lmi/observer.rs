@@ -20,7 +20,7 @@
 use nalgebra::DMatrix;
 
 use super::certificate::{LmiResult, solve_and_certify};
-use super::criteria::{shaped, square, tau};
+use super::criteria::{InputError, square_pair, tau};
 use super::model::{Affine, BlockLmi, LmiProblem};
 use super::solve::LmiSettings;
 
@@ -51,9 +51,8 @@ pub(crate) fn lk_di_problem(
     prob
 }
 
-fn check_pair(a_name: &str, a: &DMatrix<f64>, ad_name: &str, ad: &DMatrix<f64>, tau_d: f64) -> Result<(), String> {
-    let n = square(a_name, a)?;
-    shaped(ad_name, ad, n, n)?;
+fn check_pair(a_name: &str, a: &DMatrix<f64>, ad_name: &str, ad: &DMatrix<f64>, tau_d: f64) -> Result<(), InputError> {
+    square_pair((a_name, ad_name), a, ad)?;
     tau(tau_d)
 }
 

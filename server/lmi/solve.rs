@@ -180,7 +180,8 @@ pub struct LmiSettings {
     /// clarabel iteration limit. Default `200`.
     pub max_iter: u32,
     /// clarabel time limit per solve, seconds (`f64::INFINITY` = none). Default `30`.
-    pub time_limit_s: f64,
+    #[serde(alias = "time_limit_s")]
+    pub time_limit_secs: f64,
     /// clarabel's gap and feasibility tolerances (tol_gap_abs, tol_gap_rel, tol_feas).
     /// Default `1e-8` (clarabel's own default).
     pub solver_tol: f64,
@@ -215,7 +216,7 @@ impl Default for LmiSettings {
             scalar_bound: 1e3,
             free_bound: 1e3,
             max_iter: 200,
-            time_limit_s: 30.0,
+            time_limit_secs: 30.0,
             solver_tol: 1e-8,
             verbose: false,
             phi2d_min: 1e-3,
@@ -249,8 +250,8 @@ impl LmiSettings {
                 return Err(err(name, format!("must be finite and > 0, got {v}")));
             }
         }
-        if self.time_limit_s.is_nan() || self.time_limit_s <= 0.0 {
-            return Err(err("time_limit_s", format!("must be > 0, got {}", self.time_limit_s)));
+        if self.time_limit_secs.is_nan() || self.time_limit_secs <= 0.0 {
+            return Err(err("time_limit_secs", format!("must be > 0, got {}", self.time_limit_secs)));
         }
         if self.max_iter == 0 {
             return Err(err("max_iter", "must be ≥ 1".into()));
@@ -302,7 +303,7 @@ impl LmiSettingsBuilder {
     setter!(scalar_bound, f64);
     setter!(free_bound, f64);
     setter!(max_iter, u32);
-    setter!(time_limit_s, f64);
+    setter!(time_limit_secs, f64);
     setter!(solver_tol, f64);
     setter!(verbose, bool);
     setter!(phi2d_min, f64);
@@ -559,7 +560,7 @@ fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> Solution {
     let built = DefaultSettingsBuilder::default()
         .verbose(settings.verbose)
         .max_iter(settings.max_iter)
-        .time_limit(settings.time_limit_s)
+        .time_limit(settings.time_limit_secs)
         .tol_gap_abs(settings.solver_tol)
         .tol_gap_rel(settings.solver_tol)
         .tol_feas(settings.solver_tol)
@@ -615,6 +616,17 @@ mod tests {
     use super::super::model::{Affine, BlockLmi};
     use super::*;
     use nalgebra::dmatrix;
+
+    /// The time limit reads under its name and under its former one (`time_limit_s`, part
+    /// of the documented JSON before the `_secs` names).
+    #[test]
+    fn the_time_limit_keeps_its_former_json_name() {
+        for json in [r#"{"time_limit_secs": 5}"#, r#"{"time_limit_s": 5}"#] {
+            let s: LmiSettings = serde_json::from_str(json).unwrap();
+            assert_eq!(s.time_limit_secs, 5.0, "{json}");
+            assert_eq!(s.max_iter, 200, "the other members keep their defaults");
+        }
+    }
 
     fn lyapunov(a: DMatrix<f64>) -> LmiProblem {
         let mut p = LmiProblem::new();
