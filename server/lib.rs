@@ -20,6 +20,7 @@
 //! | every LMI as a CVXPY / YALMIP script | [`export`] | §7 | (17), (37), (38) |
 //! | closed-loop simulation | [`sim`] | §8 | — |
 //! | Rerun recordings | [`record`] | §8 | — |
+//! | `ftsmc-studio simulate` | [`cli`] | §8 | — |
 //! | HTTP API | [`api`] | — | — |
 //!
 //! The math modules (everything above `sim`) import no axum, tokio or rerun.
@@ -41,6 +42,7 @@ pub mod surface;
 pub mod surfaces;
 
 pub mod api;
+pub mod cli;
 pub mod examples;
 pub mod record;
 pub mod sim;

@@ -203,7 +203,7 @@ fn main() -> ExitCode {
         Some(Command::Delay { file }) => run_delay(&file),
         Some(Command::Surfaces { file }) => run_surfaces(&file),
         // [sim] simulate dispatch
-        Some(Command::Simulate { file, out }) => ftsmc_studio::sim::cli::run(&file, out.as_deref()),
+        Some(Command::Simulate { file, out }) => ftsmc_studio::cli::simulate(&file, out.as_deref()),
         // [api] serve dispatch
         Some(Command::Serve {
             addr,

@@ -33,7 +33,7 @@ use std::path::Path;
 
 use rerun::{RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, TextDocument, TimeColumn};
 
-use crate::sim::closed_loop::FlatRows;
+use crate::sim::trace::FlatRows;
 use crate::sim::{RecordedRun, RunResult, SimulationOutcome};
 
 /// The application id of every recording.

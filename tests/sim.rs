@@ -586,7 +586,7 @@ fn zoh_holds_u_between_the_sample_instants() {
         }
         assert_eq!(tr.u.rows(), 101);
     }
-    let u = |tr: &ftsmc_studio::sim::closed_loop::Traces, k: usize| tr.u.row(k)[0];
+    let u = |tr: &ftsmc_studio::sim::trace::Traces, k: usize| tr.u.row(k)[0];
     // Both start from the same state, and the first sample is at t = 0: same u(0).
     assert_eq!(u(z, 0), u(c, 0));
     assert!(u(z, 0) != 0.0);

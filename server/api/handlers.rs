@@ -190,7 +190,7 @@ fn run_simulation(
     if outcome.batch.runs.len() > keep {
         for run in outcome.batch.runs.iter_mut().skip(keep) {
             let stride = run.traces.stride;
-            run.traces = sim::closed_loop::Traces {
+            run.traces = sim::trace::Traces {
                 stride,
                 t: Vec::new(),
                 x: Default::default(),

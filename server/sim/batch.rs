@@ -13,10 +13,20 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::BatchProgress;
-use super::closed_loop::{Model, RecordedRun, RunPlan, RunResult, run_one};
-use super::metrics::Summary;
+use super::closed_loop::run_one;
+use super::model::{Model, RunPlan};
 use super::request::SimulationSpec;
+use super::summary::Summary;
+use super::trace::{RecordedRun, RunResult};
+
+/// Progress of a batch: runs finished so far.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct BatchProgress {
+    /// Runs finished.
+    pub done_runs: usize,
+    /// Runs in the batch.
+    pub total_runs: usize,
+}
 
 /// The runs of a batch and their summary.
 #[derive(Debug, Clone, PartialEq, Serialize)]

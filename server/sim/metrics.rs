@@ -1,4 +1,5 @@
-//! Per-run metrics and the batch summary (SPEC §8).
+//! Per-run metrics (SPEC §8), accumulated at the step points of a run (the batch summary over
+//! them is in `summary.rs`).
 //!
 //! Observed at every step point t_k = k·h (the RK4 grid), so every time below is resolved to h:
 //!
@@ -24,10 +25,6 @@
 //! | `delay_rate_bound` | sup \|d'(t)\| of the profile | τD |
 //! | `extrapolated_delay_lookups` | delayed values taken beyond the last complete step (d < h) | 0 normally |
 //!
-//! The summary gives min / median / max / count of each numeric metric over the runs that
-//! have it, the fraction of runs that reached the band at all and within the bound, and the
-//! numbers of diverged and outside-theory runs.
-//!
 //! ## The proofs' assumptions, checked per run
 //!
 //! Lemmas 4/5 and Theorems 1/2 assume, along the whole trajectory (SPEC §4, §5):
@@ -44,11 +41,9 @@
 //! the assumed value was exceeded) and is marked `outside_theory`: the bound ‖e‖ ≤ η may still
 //! hold (`max_e_over_eta` says whether it did), but the proof no longer covers the run.
 
-use std::collections::BTreeMap;
-
 use serde::Serialize;
 
-use super::closed_loop::{Model, RunResult};
+use super::model::Model;
 use super::request::SimulationSpec;
 use crate::gains::Case;
 
@@ -474,149 +469,5 @@ impl MetricsAcc {
 fn first_past(first: &mut Option<f64>, max2: f64, bound: f64, t: f64) {
     if first.is_none() && max2 > bound * bound * (1.0 + VIOLATION_SLACK) {
         *first = Some(t);
-    }
-}
-
-/// min / median / max of one metric over the runs that have it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Stats {
-    /// Smallest value.
-    pub min: f64,
-    /// Median (mean of the two middle values for an even count).
-    pub median: f64,
-    /// Largest value.
-    pub max: f64,
-    /// Number of runs with a value.
-    pub count: usize,
-}
-
-impl Stats {
-    /// Stats of finite values (`None` if there are none).
-    pub fn of(mut v: Vec<f64>) -> Option<Stats> {
-        v.retain(|x| !x.is_nan());
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(f64::total_cmp);
-        let c = v.len();
-        let median = if c % 2 == 1 { v[c / 2] } else { 0.5 * (v[c / 2 - 1] + v[c / 2]) };
-        Some(Stats { min: v[0], median, max: v[c - 1], count: c })
-    }
-}
-
-/// How many runs broke each assumption (a run may count under several).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
-pub struct ViolationCounts {
-    /// ‖e(0)‖ > e0.
-    pub e0: usize,
-    /// ‖e_d‖/‖e‖ > β somewhere.
-    pub beta: usize,
-    /// ‖z_d‖/‖z‖ > ε somewhere.
-    pub epsilon: usize,
-    /// ‖z‖ > γ somewhere.
-    pub gamma: usize,
-}
-
-impl ViolationCounts {
-    /// Count over `runs`.
-    pub fn of(runs: &[RunResult]) -> Self {
-        let mut c = Self::default();
-        for v in runs.iter().flat_map(|r| &r.assumption_violations) {
-            *c.get_mut(v.assumption) += 1;
-        }
-        c
-    }
-
-    fn get_mut(&mut self, a: Assumption) -> &mut usize {
-        match a {
-            Assumption::E0 => &mut self.e0,
-            Assumption::Beta => &mut self.beta,
-            Assumption::Epsilon => &mut self.epsilon,
-            Assumption::Gamma => &mut self.gamma,
-        }
-    }
-}
-
-/// The summary across the runs of a batch.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Summary {
-    /// Runs in the batch.
-    pub runs: usize,
-    /// Runs stopped as diverged.
-    pub diverged: usize,
-    /// Runs outside the theory's assumptions.
-    pub outside_theory: usize,
-    /// Fraction of runs whose σ entered (and stayed in) the band.
-    pub reached_fraction: f64,
-    /// Fraction of runs that did so within ‖σ(0)‖/α + allowance (`null` without a controller).
-    pub reached_within_bound_fraction: Option<f64>,
-    /// min/median/max of each metric.
-    pub metrics: BTreeMap<&'static str, Stats>,
-    /// The smallest constants.e0 that covers every run's ‖e(0)‖ = ‖W^g(φ̂(0) − φ(0))‖ (the
-    /// largest of them; `null` without an observer). Lemmas 4/5 need ‖e(0)‖ ≤ e0.
-    pub e0_required: Option<f64>,
-    /// Runs breaking each of the proofs' assumptions (module doc).
-    pub assumption_violations: ViolationCounts,
-}
-
-impl Summary {
-    /// Summarise `runs` (in batch order; the result is independent of thread count).
-    pub fn of(runs: &[RunResult]) -> Summary {
-        let n = runs.len();
-        let frac = |c: usize| if n > 0 { c as f64 / n as f64 } else { 0.0 };
-        let reached = runs.iter().filter(|r| r.metrics.reaching_time.is_some()).count();
-        let with_bound: Vec<bool> = runs.iter().filter_map(|r| r.metrics.reached_within_bound).collect();
-        let within = (!with_bound.is_empty())
-            .then(|| with_bound.iter().filter(|b| **b).count() as f64 / with_bound.len() as f64);
-        type Get = fn(&RunMetrics) -> Option<f64>;
-        let fields: [(&'static str, Get); 17] = [
-            ("reaching_time", |m| m.reaching_time),
-            ("reaching_time_bound", |m| m.reaching_time_bound),
-            ("band", |m| Some(m.band)),
-            ("max_e_over_eta", |m| m.max_e_over_eta),
-            ("razumikhin.max_ed_over_e", |m| m.razumikhin.max_ed_over_e),
-            ("razumikhin.max_zd_over_z", |m| m.razumikhin.max_zd_over_z),
-            ("max_z_norm", |m| m.max_z_norm),
-            ("final_x_norm", |m| Some(m.final_x_norm)),
-            ("peak_ratio", |m| m.peak_ratio),
-            ("settling_time", |m| m.settling_time),
-            ("peak_u", |m| Some(m.peak_u)),
-            ("control_energy", |m| Some(m.control_energy)),
-            ("chattering_index", |m| Some(m.chattering_index)),
-            ("max_uncertainty_norm", |m| Some(m.max_uncertainty_norm)),
-            ("max_delayed_uncertainty_norm", |m| Some(m.max_delayed_uncertainty_norm)),
-            ("max_disturbance_ratio", |m| Some(m.max_disturbance_ratio)),
-            ("e0_norm", |m| m.e0_norm),
-        ];
-        let mut metrics = BTreeMap::new();
-        for (name, get) in fields {
-            if let Some(s) = Stats::of(runs.iter().filter_map(|r| get(&r.metrics)).collect()) {
-                metrics.insert(name, s);
-            }
-        }
-        Summary {
-            runs: n,
-            diverged: runs.iter().filter(|r| r.diverged).count(),
-            outside_theory: runs.iter().filter(|r| r.outside_theory).count(),
-            reached_fraction: frac(reached),
-            reached_within_bound_fraction: within,
-            metrics,
-            e0_required: runs.iter().filter_map(|r| r.metrics.e0_norm).reduce(f64::max),
-            assumption_violations: ViolationCounts::of(runs),
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn stats_median() {
-        let s = Stats::of(vec![3.0, 1.0, 2.0, f64::NAN]).unwrap();
-        assert_eq!((s.min, s.median, s.max, s.count), (1.0, 2.0, 3.0, 3));
-        let s = Stats::of(vec![4.0, 1.0]).unwrap();
-        assert_eq!(s.median, 2.5);
-        assert!(Stats::of(vec![]).is_none());
     }
 }

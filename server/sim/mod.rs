@@ -11,16 +11,24 @@
 //! | delay history: ring buffer + cubic Hermite, initial function φ | [`history`] | §8 |
 //! | fixed-step RK4 | [`integrator`] | §8 |
 //! | Σ, Σd, ζ realisations, delay profiles | [`scenario`] | §0, §8; A3, A4 |
+//! | slice kernels: y = M x, dot, ‖v‖, ‖v‖² | [`kernels`] | §8 |
+//! | what a run needs that does not change: matrices, gains, η, plans | [`model`] | (1), (12), (18)/(27), (22)/(32) |
+//! | shape specialisation of the loop | [`shape`] | §8 |
 //! | plant (1) + observer (12) + η (18)/(27) + controller (22)/(32) | [`closed_loop`] | §3–§5, §8 |
-//! | per-run metrics, summary | [`metrics`] | §8 |
+//! | traces, recorded runs, the result of a run | [`trace`] | §8 |
+//! | per-run metrics, the proofs' assumptions | [`metrics`] | §8 |
+//! | the summary of a batch | [`summary`] | §8 |
 //! | batches, seeds, rayon | [`batch`] | §8 |
-//! | `ftsmc-studio simulate` | [`cli`] | — |
 //!
-//! The Rerun recording of a batch is written by [`crate::record`].
+//! Imports run one way: each file uses only files before it in the order `history`,
+//! `integrator`, `kernels`, `scenario`, `request`, `model`, `shape`, `metrics`, `trace`,
+//! `summary`, `closed_loop`, `batch` (and this one). The Rerun recording of a batch is
+//! written by `server/record.rs` and `ftsmc-studio simulate` is `server/cli.rs`, both
+//! outside this module: they use it, nothing here uses them.
 //!
 //! **Request.** The design request's own top-level fields plus `"simulation": {…}`
-//! ([`SimulationDto`]; every field and default is documented there and in
-//! `server/sim/README.md`).
+//! ([`SimulationDto`]; every field and default is documented there and in the README's
+//! "Simulation" section).
 //!
 //! **Numerics.** State x (n), ẑ (n − m), η (1); fixed-step RK4 with the control evaluated at
 //! each stage (or held under ZOH); delayed values from a history of step points with values and
@@ -31,24 +39,29 @@
 //! (non-finite, or ‖x‖ > `divergence_bound`) is stopped and marked, and the batch goes on.
 
 pub mod batch;
-pub mod cli;
 pub mod closed_loop;
 pub mod history;
 pub mod integrator;
+pub mod kernels;
 pub mod metrics;
+pub mod model;
 pub mod request;
 pub mod scenario;
+pub mod shape;
+pub mod summary;
+pub mod trace;
 
 use serde::Serialize;
 
 use crate::design::{DesignError, DesignReport, FailedCondition, design};
 use crate::request::{DesignRequest, DesignRequestDto, RequestError};
 
-pub use batch::BatchResult;
-pub use closed_loop::{RecordedRun, RunResult};
-pub use metrics::{Assumption, AssumptionViolation, RunMetrics, Summary, ViolationCounts};
+pub use batch::{BatchProgress, BatchResult};
+pub use metrics::{Assumption, AssumptionViolation, RunMetrics};
 pub use request::{ControllerKind, SimulationDto, SimulationSpec};
 pub use scenario::{DelayProfile, DisturbanceKind, UncertaintyKind};
+pub use summary::{Summary, ViolationCounts};
+pub use trace::{RecordedRun, RunResult};
 
 /// A simulate request as JSON: the design request's fields plus `simulation`, read by one
 /// derived deserializer (so an error deep in the section keeps its whole path,
@@ -135,15 +148,6 @@ impl SimError {
     }
 }
 
-/// Progress of a batch: runs finished so far.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-pub struct BatchProgress {
-    /// Runs finished.
-    pub done_runs: usize,
-    /// Runs in the batch.
-    pub total_runs: usize,
-}
-
 /// The resolved numerical settings, echoed in the result.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SimSettings {
@@ -203,9 +207,9 @@ pub struct SimulationOutcome {
 #[derive(Debug, Clone)]
 pub struct Prepared {
     design: Option<DesignReport>,
-    model: closed_loop::Model,
+    model: model::Model,
     spec: SimulationSpec,
-    plans: Vec<closed_loop::RunPlan>,
+    plans: Vec<model::RunPlan>,
     batch_reasons: Vec<String>,
     warnings: Vec<String>,
 }
@@ -240,7 +244,7 @@ pub fn prepare(req: &SimulateRequest) -> Result<Prepared, SimError> {
         }
     }
     let model =
-        closed_loop::Model::new(&req.design.plant, report.as_ref().map(|r| &r.controller), req.design.constants, &spec);
+        model::Model::new(&req.design.plant, report.as_ref().map(|r| &r.controller), req.design.constants, &spec);
     if spec.delay.min() < spec.step {
         warnings.push(format!(
             "the delay dips to {} s, below the step h = {} s: delayed values inside the current step are extrapolated from the last step's Hermite cubic (see metrics.extrapolated_delay_lookups)",

@@ -1,7 +1,7 @@
 //! The `simulation` section of a request: serde DTOs and their one checked conversion
 //! (SPEC §8). Errors name the JSON path (`simulation.step`, `simulation.delay.amplitude`, …).
 //!
-//! Defaults (stated once, here, and in `server/sim/README.md`):
+//! Defaults (stated once, here, and in the README's "Simulation" section):
 //! `controller` = `ftsmc`; `observer_guess` = 0; `delay` = constant d̄; `scenarios` = one
 //! scenario with no uncertainty and no disturbance; `delta` = 0 (pure unit vector σ/‖σ‖);
 //! `sample_period` = none (control evaluated at every RK4 stage); `band` = per run

@@ -36,6 +36,8 @@ use nalgebra::DMatrix;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use super::kernels::{matvec, norm};
+
 /// How Σ(t) (or Σd(t)) is realised.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -226,12 +228,12 @@ impl UncertaintyReal {
                 } else {
                     ((t / self.period).floor().max(0.0) as usize).min(self.pieces.len() - 1)
                 };
-                super::closed_loop::matvec(&self.pieces[idx], b, out);
+                matvec(&self.pieces[idx], b, out);
                 self.norms[idx]
             }
             UncertaintyKind::Adversarial => {
-                let na = super::closed_loop::norm(a);
-                let nb = super::closed_loop::norm(b);
+                let na = norm(a);
+                let nb = norm(b);
                 if na > 0.0 && nb > 0.0 {
                     // Σ b = a (bᵀb)/(‖a‖‖b‖) = a ‖b‖/‖a‖.
                     let f = nb / na;
@@ -270,7 +272,7 @@ impl DisturbanceReal {
                 for _ in 0..m {
                     dirs.push(rng.random_range(-1.0..=1.0));
                 }
-                let nrm = super::closed_loop::norm(&dirs[start..]);
+                let nrm = norm(&dirs[start..]);
                 for v in &mut dirs[start..] {
                     *v = if nrm > 0.0 { *v / nrm } else { 0.0 };
                 }
@@ -304,7 +306,7 @@ impl DisturbanceReal {
                 let s = (self.omega * t + std::f64::consts::FRAC_PI_4).sin();
                 let v = bound * s / (self.m as f64).sqrt();
                 out.iter_mut().for_each(|o| *o = v);
-                super::closed_loop::norm(out)
+                norm(out)
             }
             DisturbanceKind::Random => {
                 let pieces = self.dirs.len() / self.m.max(1);
@@ -313,10 +315,10 @@ impl DisturbanceReal {
                 for (o, &wi) in out.iter_mut().zip(w) {
                     *o = bound * wi;
                 }
-                super::closed_loop::norm(out)
+                norm(out)
             }
             DisturbanceKind::Adversarial => {
-                let nd = super::closed_loop::norm(dir);
+                let nd = norm(dir);
                 if nd > 0.0 {
                     let f = bound / nd;
                     for (o, &di) in out.iter_mut().zip(dir) {
@@ -325,7 +327,7 @@ impl DisturbanceReal {
                 } else {
                     out.iter_mut().for_each(|o| *o = 0.0);
                 }
-                super::closed_loop::norm(out)
+                norm(out)
             }
         }
     }
@@ -368,10 +370,7 @@ mod tests {
                 let nrm = r.apply(t, &b, &a, &mut out);
                 assert!(nrm <= 1.0 + 1e-15, "{kind:?}: ‖Σ‖ = {nrm}");
                 // ‖Σ b‖ ≤ ‖Σ‖‖b‖.
-                assert!(
-                    crate::sim::closed_loop::norm(&out)
-                        <= nrm * crate::sim::closed_loop::norm(&b) * (1.0 + 1e-12) + 1e-15
-                );
+                assert!(norm(&out) <= nrm * norm(&b) * (1.0 + 1e-12) + 1e-15);
             }
         }
         // Random pieces really have norm one (independent check with nalgebra's SVD).
@@ -388,7 +387,7 @@ mod tests {
                 let t = k as f64 * 0.02;
                 let ratio = d.apply(t, 0.7, &[1.0, -3.0], &mut out);
                 assert!(ratio <= 1.0 + 1e-12, "{kind:?}: {ratio}");
-                assert!((crate::sim::closed_loop::norm(&out) - 0.7 * ratio).abs() < 1e-12);
+                assert!((norm(&out) - 0.7 * ratio).abs() < 1e-12);
             }
         }
     }

@@ -1,8 +1,12 @@
-//! `ftsmc-studio simulate FILE.json [--out runs.rrd]`: design + batched closed-loop
-//! simulation; the result JSON (pretty) on stdout, nothing else there. A progress bar goes to
-//! stderr when stderr is a terminal. Exit codes: 0 done (even if some runs diverged — the
-//! JSON says so), 1 bad input or I/O error, 2 controller `ftsmc` on a design that is not
-//! valid (the failed conditions are listed on stderr).
+//! The studio's command-line subcommands that live in the library (SPEC §8).
+//!
+//! `ftsmc-studio simulate FILE.json [--out runs.rrd]` ([`simulate`]): design + batched
+//! closed-loop simulation ([`crate::sim`]), the Rerun recording with `--out`
+//! ([`crate::record`]); the result JSON (pretty) on stdout, nothing else there. A progress
+//! bar goes to stderr when stderr is a terminal. Exit codes: 0 done (even if some runs
+//! diverged — the JSON says so), 1 bad input or I/O error, 2 controller `ftsmc` on a design
+//! that is not valid (the failed conditions are listed on stderr). The other subcommands are
+//! in `server/main.rs`.
 
 use std::io::IsTerminal;
 use std::path::Path;
@@ -10,10 +14,10 @@ use std::process::ExitCode;
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::{SimError, SimulateRequest, SimulateRequestDto, prepare};
+use crate::sim::{SimError, SimulateRequest, SimulateRequestDto, prepare};
 
-/// Run the subcommand; `Err` is a message for stderr (exit 1).
-pub fn run(file: &Path, out: Option<&Path>) -> Result<ExitCode, String> {
+/// Run `simulate`; `Err` is a message for stderr (exit 1).
+pub fn simulate(file: &Path, out: Option<&Path>) -> Result<ExitCode, String> {
     let dto: SimulateRequestDto = crate::request::read_json_file(file)?;
     let req = SimulateRequest::try_from(dto).map_err(|e| format!("{}: {e}", file.display()))?;
     if let Some(path) = out {
