@@ -25,6 +25,7 @@
 //!
 //! The math modules (everything above `sim`) import no axum, tokio or rerun.
 
+pub mod json_int;
 pub mod linalg;
 pub mod matrix_text;
 

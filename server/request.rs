@@ -181,10 +181,10 @@ pub enum SurfaceDto {
         #[serde(default)]
         objective: RouteBObjective,
         /// Number of random restarts besides K = 0; default 4.
-        #[serde(default = "default_restarts")]
+        #[serde(default = "default_restarts", deserialize_with = "crate::json_int::integer")]
         restarts: usize,
         /// Seed of the restarts; default 1.
-        #[serde(default = "default_seed")]
+        #[serde(default = "default_seed", deserialize_with = "crate::json_int::integer")]
         seed: u64,
     },
     /// Route A, the paper's eigenstructure assignment with the given n − m eigenvalues
@@ -234,6 +234,7 @@ pub struct OptionsDto {
     pub lmi_margin_tol: f64,
     /// Interior-point iteration limit of every LMI solve (1 ..= 1000). Default 200. A solve
     /// stopped by it is undecided, and so is a design that depends on it.
+    #[serde(deserialize_with = "crate::json_int::integer")]
     pub lmi_max_iter: u32,
     /// Also compute the largest delay certified by the delay-dependent criterion. Default true.
     pub delay_dependent: bool,

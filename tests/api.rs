@@ -1818,3 +1818,27 @@ async fn futures_status(app: &Router, uris: &[String]) -> Vec<u16> {
     }
     out
 }
+
+/// What the OpenAPI document calls an integer is one (`200` and `200.0` alike, JSON Schema
+/// 2020-12), and a query limit outside its documented range is refused, not clamped.
+#[tokio::test]
+async fn integers_and_ranges_are_what_the_openapi_document_says() {
+    let s = studio();
+    let lmi = |max_iter: Value| {
+        // x' = −2x + 0.5 x(t − d) per state: stable for every delay (|0.5| < 2), so the
+        // delay-independent LK condition holds.
+        json!({"criterion": "delay_independent", "A": "[-2 0; 0 -2]", "Ad": "[0.5 0; 0 0.5]", "settings": {"max_iter": max_iter}})
+    };
+    let a = post(&s.app, "/api/lmi", &lmi(json!(200))).await.json();
+    let b = post(&s.app, "/api/lmi", &lmi(json!(200.0))).await.json();
+    assert_eq!(a["feasible"], true);
+    assert_eq!((a["feasible"].clone(), a["margin"].clone()), (b["feasible"].clone(), b["margin"].clone()));
+    // (An /api/lmi body is an internally tagged enum, whose members serde reads without their
+    // path: the detail names the value, not `settings.max_iter`.)
+    let p = post(&s.app, "/api/lmi", &lmi(json!(200.5))).await.problem(422, None);
+    assert!(p["detail"].as_str().unwrap().contains("`200.5`, expected a non-negative integer"), "{p}");
+    for limit in ["0", "501"] {
+        get(&s.app, &format!("/api/history?limit={limit}")).await.problem(422, Some("limit"));
+    }
+    assert_eq!(get(&s.app, "/api/history?limit=500").await.status, 200);
+}

@@ -89,7 +89,7 @@ fn paths() -> Value {
             "responses": with_errors(json_ok("200", "The design report", "DesignReport"), BODY_ERRORS) } }));
     m.insert("/api/surfaces".into(), json!({ "post": {
             "operationId": "surfaces", "summary": "The Pareto set of output surfaces (observer rate, damping of the sliding motion, ‖F‖), each designed in full",
-            "requestBody": json_body("DesignRequest", "The design request; its surface section is replaced by each candidate's F"),
+            "requestBody": json_body("SurfacesRequest", "The design request; its surface section is replaced by each candidate's F"),
             "responses": with_errors(json_ok("200", "The set", "SurfaceSet"), BODY_ERRORS) } }));
     m.insert("/api/lmi".into(), json!({ "post": {
             "operationId": "lmi", "summary": "Solve one named LMI criterion on given matrices, with an independent certificate check",
@@ -224,7 +224,7 @@ fn schemas() -> Value {
             "fc_tolerance": { "type": "number", "default": 1e-8 }, "lmi_margin_tol": { "type": "number", "default": 1e-8, "exclusiveMinimum": 0 },
             "lmi_max_iter": { "type": "integer", "default": 200, "minimum": 1, "maximum": 1000 }, "delay_chart": { "type": "boolean", "default": true },
             "delay_dependent": { "type": "boolean", "default": true } } }));
-    m.insert("DesignRequest".into(), json!({ "type": "object", "required": ["plant"], "properties": {
+    m.insert("DesignRequest".into(), json!({ "type": "object", "required": ["plant"], "additionalProperties": false, "properties": {
             "name": { "type": "string" }, "plant": { "$ref": "#/components/schemas/Plant" },
             "surface": { "$ref": "#/components/schemas/Surface" }, "constants": { "$ref": "#/components/schemas/Constants" },
             "case": { "enum": ["auto", "matched", "mismatched"], "default": "auto" },
@@ -232,6 +232,8 @@ fn schemas() -> Value {
             "options": { "$ref": "#/components/schemas/Options" },
             "simulation": { "description": "Ignored by /api/design and /api/check; required by /api/simulate and /api/jobs", "$ref": "#/components/schemas/Simulation" },
             "keep": { "type": "boolean", "default": false, "description": "POST /api/design: keep the request and its report in the history (the response then has design_id); jobs are always kept; 422 on /api/surfaces" } } }));
+    m.insert("SurfacesRequest".into(), json!({ "allOf": [ { "$ref": "#/components/schemas/DesignRequest" },
+            { "type": "object", "properties": { "keep": { "const": false, "description": "a set of surfaces is not kept (keep a design with POST /api/design)" } } } ] }));
     m.insert("CheckRequest".into(), json!({ "type": "object", "required": ["plant"], "properties": { "plant": { "$ref": "#/components/schemas/Plant" } } }));
     m.insert("AssumptionCheck".into(), json!({ "type": "object", "required": ["id", "ok", "detail"], "properties": {
             "id": { "type": "string" }, "ok": { "type": "boolean" }, "detail": { "type": "string" }, "margin": opt_num } }));
@@ -270,12 +272,13 @@ fn schemas() -> Value {
             "tau_d": { "oneOf": [ { "type": "number", "minimum": 0, "exclusiveMaximum": 1 }, { "const": "unknown" } ], "default": 0 },
             "d_cap": { "type": "number", "exclusiveMinimum": 0, "default": 10 },
             "tol_secs": { "type": "number", "exclusiveMinimum": 0, "default": 0.001 },
-            "grid": { "type": "integer", "minimum": 2, "maximum": 400, "default": 40 },
+            "grid": { "oneOf": [ { "type": "integer", "minimum": 2, "maximum": 400 }, { "type": "null" } ], "default": 40 },
             "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } }));
-    m.insert("CertifiedIntervals".into(), json!({ "type": "object", "required": ["criterion", "intervals", "h_max", "hit_cap", "solves", "solve_ms", "result"], "properties": {
+    m.insert("CertifiedIntervals".into(), json!({ "type": "object", "additionalProperties": false, "required": ["criterion", "intervals", "h_max", "hit_cap", "solves", "solve_ms", "result"], "properties": {
             "criterion": { "type": "string" }, "claim": { "enum": ["up_to", "exactly"] },
             "intervals": { "type": "array", "items": { "type": "array", "items": num, "minItems": 2, "maxItems": 2 } },
-            "h_max": num, "hit_cap": { "type": "boolean" }, "d_cap": num, "tol_secs": num, "grid": { "type": "integer" }, "spacing_secs": num,
+            "h_max": num, "hit_cap": { "type": "boolean" }, "first_uncertified": { "type": ["number", "null"], "description": "the uncertified end of the bracket above the last interval (null when it reaches the cap or nothing is certified)" },
+            "d_cap": num, "tol_secs": num, "grid": { "type": "integer" }, "spacing_secs": num,
             "solves": { "type": "integer" }, "undecided_solves": { "type": "integer" }, "solve_ms": num, "search_ms": num,
             "skipped": { "type": "integer", "description": "delays not solved: the exact map calls them unstable, so no sound criterion certifies them" },
             "result": { "$ref": "#/components/schemas/LmiResult" }, "notes": { "type": "array", "items": { "type": "string" } } } }));
@@ -293,33 +296,33 @@ fn schemas() -> Value {
     m.insert("LmiSettings".into(), json!({ "type": "object", "description": "Optional solver settings (all have defaults)", "properties": {
             "margin_tol": pos, "scalar_bound": pos, "free_bound": pos, "max_iter": { "type": "integer", "minimum": 1, "maximum": 1000 },
             "time_limit_secs": { "type": "number", "exclusiveMinimum": 0, "maximum": 60, "description": "Seconds per solve; `time_limit_s` is accepted as its former name" }, "solver_tol": pos,
-            "phi2d_min": pos, "phi2d_max": pos, "phi2d_grid_points": { "type": "integer", "minimum": 1, "maximum": 1000 },
-            "phi2d_refine_iters": { "type": "integer", "minimum": 0, "maximum": 200 }, "verbose": { "type": "boolean" },
+            "phi2d_min": pos, "phi2d_max": pos, "phi2d_grid_points": { "type": "integer", "minimum": 1, "maximum": 200 },
+            "phi2d_refine_iters": { "type": "integer", "minimum": 0, "maximum": 100 }, "verbose": { "type": "boolean" },
             "kkt_solver": { "enum": ["faer", "qdldl"], "default": "faer", "description": "clarabel's sparse LDLᵀ of the KKT systems (direct_solve_method)" },
             "kkt_threads": { "type": "integer", "minimum": 0, "maximum": 256, "default": 1, "description": "threads inside one factorisation (0 = all cores); searches already run independent solves in parallel" } } }));
     m.insert("LmiRequest".into(), json!({ "oneOf": [
-            { "type": "object", "required": ["criterion", "A", "Ad"], "description": "Delay-independent LK stability of x' = A x + Ad x(t − d(t))",
+            { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad"], "description": "Delay-independent LK stability of x' = A x + Ad x(t − d(t))",
               "properties": { "criterion": { "const": "delay_independent" }, "A": matrix_ref, "Ad": matrix_ref,
                               "tau_d": { "type": "number", "default": 0 }, "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } },
-            { "type": "object", "required": ["criterion", "J", "Jd"], "description": "Observer-error LMI (17), corrected",
+            { "type": "object", "additionalProperties": false, "required": ["criterion", "J", "Jd"], "description": "Observer-error LMI (17), corrected",
               "properties": { "criterion": { "const": "observer_17" }, "J": matrix_ref, "Jd": matrix_ref,
                               "tau_d": { "type": "number", "default": 0 }, "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } },
-            { "type": "object", "required": ["criterion", "A", "Ad", "h"], "description": "Delay-dependent Jensen criterion for delays up to h",
+            { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad", "h"], "description": "Delay-dependent Jensen criterion for delays up to h",
               "properties": { "criterion": { "const": "delay_dependent" }, "A": matrix_ref, "Ad": matrix_ref, "h": num,
                               "tau_d": { "type": "number", "default": 0 }, "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } },
-            { "type": "object", "required": ["criterion", "A", "Ad"], "description": "Largest delay certified by the Jensen criterion",
+            { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad"], "description": "Largest delay certified by the Jensen criterion",
               "properties": { "criterion": { "const": "max_delay_jensen" }, "A": matrix_ref, "Ad": matrix_ref,
                               "tau_d": { "type": "number", "default": 0 }, "tol_secs": { "type": "number", "default": 0.001 },
                               "d_cap": { "type": "number", "default": 10 }, "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } },
-            { "type": "object", "required": ["criterion", "A", "Ad"], "description": "Largest constant delay certified by the Wirtinger criterion",
+            { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad"], "description": "Largest constant delay certified by the Wirtinger criterion",
               "properties": { "criterion": { "const": "max_delay_wirtinger" }, "A": matrix_ref, "Ad": matrix_ref,
                               "tol_secs": { "type": "number", "default": 0.001 }, "d_cap": { "type": "number", "default": 10 },
                               "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } },
-            { "type": "object", "required": ["criterion", "A", "Ad"], "description": "The design's delay-independent LK condition (38) for z' = (A + DΣE) z + (Ad + DdΣdEd) z(t − d(t)); D, E and Dd, Ed each both or neither",
+            { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad"], "description": "The design's delay-independent LK condition (38) for z' = (A + DΣE) z + (Ad + DdΣdEd) z(t − d(t)); D, E and Dd, Ed each both or neither",
               "properties": { "criterion": { "const": "sliding_lk" }, "A": matrix_ref, "Ad": matrix_ref, "D": matrix_ref, "E": matrix_ref,
                               "Dd": matrix_ref, "Ed": matrix_ref, "tau_d": { "type": "number", "default": 0, "minimum": 0, "exclusiveMaximum": 1 },
                               "settings": { "oneOf": [ { "$ref": "#/components/schemas/LmiSettings" }, { "type": "null" } ] } } },
-            { "type": "object", "required": ["criterion", "A", "Ad"], "description": "The paper's LMI (37), corrected, with the φ2d search",
+            { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad"], "description": "The paper's LMI (37), corrected, with the φ2d search",
               "properties": { "criterion": { "const": "sliding_37" }, "A": matrix_ref, "Ad": matrix_ref, "D": matrix_ref, "E": matrix_ref,
                               "Dd": matrix_ref, "Ed": matrix_ref, "mu1": { "type": "number", "default": 1.1, "exclusiveMinimum": 1 },
                               "mu2": { "type": "number", "default": 1.1, "exclusiveMinimum": 1 },

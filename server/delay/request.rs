@@ -75,7 +75,7 @@ pub struct DelayRequestDto {
     #[serde(default = "default_tol_secs")]
     pub tol_secs: f64,
     /// Grid points of each criterion's scan (default 40, at most 400).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::json_int::optional")]
     pub grid: Option<usize>,
     /// LMI settings.
     #[serde(default)]

@@ -178,6 +178,7 @@ pub struct LmiSettings {
     /// Bound on |entry| of free matrix variables and |x| of free scalars. Default `1e3`.
     pub free_bound: f64,
     /// clarabel iteration limit. Default `200`.
+    #[serde(deserialize_with = "crate::json_int::integer")]
     pub max_iter: u32,
     /// clarabel time limit per solve, seconds (`f64::INFINITY` = none). Default `30`.
     #[serde(alias = "time_limit_s")]
@@ -195,6 +196,7 @@ pub struct LmiSettings {
     /// scale. Default `1e3`.
     pub phi2d_max: f64,
     /// Points of the log grid for φ2d. Default `25`.
+    #[serde(deserialize_with = "crate::json_int::integer")]
     pub phi2d_grid_points: usize,
     /// clarabel's sparse LDLᵀ factorisation of the KKT system. Default
     /// [`KktSolver::Faer`] (supernodal, pure Rust; 2–7× faster than qdldl on the observer LMI
@@ -204,8 +206,10 @@ pub struct LmiSettings {
     /// as rayon has). Default `1`: the studio's searches already solve independent LMIs on
     /// every core, and below r ≈ 16 a parallel factorisation of these KKT systems spends more
     /// on synchronisation than it saves (`cargo bench --bench lmi`).
+    #[serde(deserialize_with = "crate::json_int::integer")]
     pub kkt_threads: u32,
     /// Golden-section iterations refining log φ2d around the best grid point. Default `12`.
+    #[serde(deserialize_with = "crate::json_int::integer")]
     pub phi2d_refine_iters: usize,
 }
 

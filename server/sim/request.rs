@@ -90,7 +90,7 @@ pub struct ScenarioDto {
     #[serde(default)]
     pub disturbance: DisturbanceKind,
     /// Seed of the run's generator; default 0.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::json_int::integer")]
     pub seed: u64,
     /// ω of the sinusoidal realisations, rad/s; default 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -105,9 +105,10 @@ pub struct ScenarioDto {
 #[serde(deny_unknown_fields)]
 pub struct MonteCarloDto {
     /// Runs per scenario (≥ 1).
+    #[serde(deserialize_with = "crate::json_int::integer")]
     pub runs: usize,
     /// Batch seed; default 0.
-    #[serde(default)]
+    #[serde(default, deserialize_with = "crate::json_int::integer")]
     pub seed: u64,
     /// Each run adds to φ a constant offset with i.i.d. U[−x0_spread, x0_spread] entries.
     #[serde(default)]
@@ -152,13 +153,13 @@ pub struct SimulationDto {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub divergence_bound: Option<f64>,
     /// Points per signal in the JSON traces (every k-th step); default 500.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_int::optional")]
     pub max_trace_points: Option<usize>,
     /// Steps between samples written to the recording; default ⌈steps/5000⌉.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_int::optional")]
     pub record_every: Option<u64>,
     /// How many runs (the first ones) keep full traces for the recording; default 100.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_int::optional")]
     pub record_runs: Option<usize>,
     /// Run controller `ftsmc` even if the design is not valid (runs are marked
     /// `outside_theory`); default false.

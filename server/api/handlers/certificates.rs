@@ -313,12 +313,8 @@ pub(in crate::api) async fn delay(
     }
     let req = crate::delay::DelayRequest::try_from(dto)?;
     check_dims("A", &req.a, state.limits().max_n)?;
-    if req.spec.lmi.time_limit_secs > MAX_SOLVE_SECS || req.spec.lmi.max_iter > MAX_SOLVER_ITERS {
-        return Err(ApiError::invalid(
-            "settings",
-            format!("settings: time_limit_secs ≤ {MAX_SOLVE_SECS} and max_iter ≤ {MAX_SOLVER_ITERS}"),
-        ));
-    }
+    // The same settings rules and per-request limits as POST /api/lmi.
+    lmi_settings(Some(req.spec.lmi.clone()))?;
     let chart = on_cpu(&state, move || crate::delay::delay_chart(&req.a, &req.ad, None, &req.spec)).await?;
     cache_and_respond(&state, key, &chart)
 }

@@ -22,7 +22,10 @@ pub(in crate::api) async fn history(
     if let Some(k) = q.kind.as_deref().filter(|k| !matches!(*k, "job" | "design")) {
         return Err(ApiError::invalid("kind", format!("kind must be \"job\" or \"design\", got {k:?}")));
     }
-    let limit = q.limit.unwrap_or(50).clamp(1, 500);
+    let limit = q.limit.unwrap_or(50);
+    if !(1..=500).contains(&limit) {
+        return Err(ApiError::invalid("limit", format!("limit must be in 1..=500, got {limit}")));
+    }
     let (items, more) = state.store().history(q.kind.as_deref(), limit, q.before)?;
     let next = if more { items.last().map(|i| i.created_at) } else { None };
     Ok(Json(json!({ "items": items, "next_before": next })).into_response())
