@@ -8,7 +8,7 @@
 
 use serde_json::{Value, json};
 
-use super::{DesignLmis, ExportedLmi, block_terms, mat_kind, scalar_kind, studio_line};
+use super::{DesignLmis, ExportedLmi, block_terms, mat_kind, scalar_kind};
 use crate::lmi::model::Term;
 
 /// Pinned versions the script was checked with (`.ci/run`).
@@ -83,17 +83,7 @@ pub fn script(d: &DesignLmis<'_>, request_json: &str) -> String {
         env!("CARGO_PKG_VERSION")
     ));
     s.push_str(HEADER);
-    s.push_str("#\n# The criteria (what the studio reported):\n");
-    for l in &d.lmis {
-        s.push_str(&format!("#   {}\n", studio_line(l)));
-    }
-    for k in &d.skipped {
-        s.push_str(&format!("#   not exported: {} ({}): {}\n", k.criterion, k.path, k.reason));
-    }
-    s.push_str("#\n# The design request:\n");
-    for line in request_json.lines() {
-        s.push_str(&format!("#   {line}\n"));
-    }
+    s.push_str(&super::provenance(d, request_json, "#"));
     s.push_str("\nimport json\nimport sys\n\nimport numpy as np\nimport cvxpy as cp\n\n");
     s.push_str("# The studio's LMI settings (SPEC §7 normalisation and tolerances).\n");
     s.push_str(&format!(

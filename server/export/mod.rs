@@ -231,6 +231,24 @@ pub(crate) fn block_terms(lmi: &crate::lmi::BlockLmi) -> Vec<(usize, usize, &Ter
     out
 }
 
+/// The comment block every script carries after its header, each line behind `comment`:
+/// what the studio reported for each criterion, what was not exported and why, and the
+/// design request itself.
+pub(crate) fn provenance(d: &DesignLmis<'_>, request_json: &str, comment: &str) -> String {
+    let mut s = format!("{comment}\n{comment} The criteria (what the studio reported):\n");
+    for l in &d.lmis {
+        s.push_str(&format!("{comment}   {}\n", studio_line(l)));
+    }
+    for k in &d.skipped {
+        s.push_str(&format!("{comment}   not exported: {} ({}): {}\n", k.criterion, k.path, k.reason));
+    }
+    s.push_str(&format!("{comment}\n{comment} The design request:\n"));
+    for line in request_json.lines() {
+        s.push_str(&format!("{comment}   {line}\n"));
+    }
+    s
+}
+
 /// A summary line of what the studio reported for one criterion (for the script's header
 /// and comparison table): verdict, margin, the parameter the criterion was solved at.
 pub(crate) fn studio_line(l: &ExportedLmi<'_>) -> String {

@@ -116,17 +116,7 @@ pub fn script(d: &DesignLmis<'_>, request_json: &str) -> String {
         env!("CARGO_PKG_VERSION")
     ));
     o.push_str(HEADER);
-    o.push_str("%\n% The criteria (what the studio reported):\n");
-    for l in &d.lmis {
-        o.push_str(&format!("%   {}\n", studio_line(l)));
-    }
-    for k in &d.skipped {
-        o.push_str(&format!("%   not exported: {} ({}): {}\n", k.criterion, k.path, k.reason));
-    }
-    o.push_str("%\n% The design request:\n");
-    for line in request_json.lines() {
-        o.push_str(&format!("%   {line}\n"));
-    }
+    o.push_str(&super::provenance(d, request_json, "%"));
     o.push_str("\nSOLVER = '';  % '' = YALMIP's choice; e.g. 'mosek', 'sedumi', 'sdpt3'\n");
     o.push_str("% The studio's LMI settings (SPEC §7 normalisation and tolerances).\n");
     o.push_str(&format!("margin_tol = {};\n", num(st.margin_tol)));
