@@ -232,7 +232,7 @@ fn design_twins_of_every_example_with_the_surface_given() {
         v.as_object_mut().expect("object").remove("simulation");
         // The surface the example's own route chooses, given explicitly.
         let r = design(&request(v.clone())).expect("design computes");
-        if r.surface.route == "output" {
+        if r.surface.route == ftsmc_studio::surface::Route::Output {
             let f: Vec<Vec<f64>> = r.surface.f.row_iter().map(|row| row.iter().copied().collect()).collect();
             v["surface"] = json!({"route": "given", "F": f});
         }

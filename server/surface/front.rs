@@ -23,7 +23,9 @@ use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
-use super::{SurfaceError, nelder_mead, on_box, output_family, rate_scale, regular_form_coarse};
+use super::nelder_mead::nelder_mead;
+use super::regular_form::regular_form_coarse;
+use super::{SurfaceError, on_box, output_family, rate_scale};
 use crate::linalg::{eigenvalues, norm2};
 use crate::plant::Plant;
 
