@@ -19,7 +19,7 @@ use crate::observer::{self, ObserverReport};
 use crate::params::{CaseChoice, Constants};
 use crate::plant::Plant;
 use crate::request::DesignRequest;
-use crate::surface::{self, Surface, SurfaceError};
+use crate::surface::{self, RegularForm, Surface, SurfaceError};
 
 /// Grid of each criterion's scan in the design's delay charts (the stand-alone
 /// `/api/delay` uses a finer one).
@@ -125,6 +125,20 @@ pub enum Verdict {
     Undecided,
 }
 
+impl Verdict {
+    /// `valid` without failed conditions, `undecided` when every one is undecided, else
+    /// `invalid`.
+    fn of(reasons: &[FailedCondition]) -> Self {
+        if reasons.is_empty() {
+            Verdict::Valid
+        } else if reasons.iter().all(|r| r.undecided) {
+            Verdict::Undecided
+        } else {
+            Verdict::Invalid
+        }
+    }
+}
+
 /// What the simulator needs to run the closed loop: the observer (12), the bound dynamics
 /// η of (18)/(27) and the controller (22)/(32).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -219,6 +233,76 @@ pub struct Dims {
     pub p: usize,
 }
 
+/// Run the whole design (SPEC §1–§7) and the verdict (§9), in the paper's order.
+pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
+    let plant = &req.plant;
+    let c = req.constants;
+    // §1: the assumptions, and Case 1 or 2 from the matching condition.
+    let mut checks = assumptions::check(plant);
+    let case = decide_case(plant, req.case)?;
+    // §2: the surface σ = F y and the regular form (6)–(10); Assumption 5 needs its T.
+    let surface = surface::build(plant, &req.surface, c.beta, req.fc_tolerance)?;
+    checks.push(t_invertible(&surface.form));
+    let form = &surface.form;
+    // §3, §4: the observer (12), its LMI (17), Lemma 4/5's k and rate.
+    let mut obs = observer::analyse(plant, &surface, c.beta, &req.lmi);
+    // §5: the gains (23)/(33).
+    let nrm = GainNorms::new(plant, &surface.s, &form.w);
+    let g = gains::gains(plant, &nrm, case.case, req.gain_rule, c.alpha, c.epsilon, c.margin);
+    // §6: the sliding motion's certificates (37), (38) and its delay chart (the observer
+    // error obeys the same nominal dynamics (J, Jd)).
+    let data = sliding_data(plant, form);
+    let (observer_chart, sliding) = sliding_certificates(req, form, &data);
+    obs.delay_chart = observer_chart;
+    // §4: the η dynamics (18)/(27) the controller (22)/(32) integrates.
+    let eta = eta_dynamics(plant, case.case, &c, &obs, &data);
+    // §9: every failed condition, then what is worth knowing besides.
+    let reasons = verdict(plant, &c, &checks, case.case, &surface, &obs, &sliding, &data);
+    let warnings = warnings(plant, &g, &surface, &sliding);
+    let controller = ControllerDesign {
+        case: case.case,
+        s: surface.s.clone(),
+        f: surface.f.clone(),
+        w: form.w.clone(),
+        wg: form.wg.clone(),
+        j: form.j.clone(),
+        jd: form.jd.clone(),
+        wg_a_b: obs.wg_a_b.clone(),
+        wg_ad_b: obs.wg_ad_b.clone(),
+        k1: g.k1,
+        k2: g.k2,
+        k3: g.k3,
+        k4: g.k4,
+        alpha: c.alpha,
+        eta,
+    };
+    let verdict = Verdict::of(&reasons);
+    Ok(DesignReport {
+        name: req.name.clone(),
+        dims: Dims { n: plant.n(), m: plant.m(), p: plant.p() },
+        assumptions: checks,
+        case,
+        valid: reasons.is_empty(),
+        verdict,
+        reasons,
+        warnings,
+        reaching_time_bound: ReachingTimeBound {
+            alpha: c.alpha,
+            secs_per_unit_sigma: 1.0 / c.alpha,
+            formula: "t_r ≤ ‖σ(0)‖/α".into(),
+        },
+        controller,
+        observer: obs,
+        gains: g,
+        gain_norms: nrm,
+        sliding,
+        surface,
+        constants: c,
+    })
+}
+
+/// Case 1 or Case 2 (SPEC §1): matched iff range(D), range(Dd) ⊆ range(B), or the user's forced
+/// choice (Case 1 on an unmatched plant is an error).
 fn decide_case(plant: &Plant, choice: CaseChoice) -> Result<CaseReport, DesignError> {
     let (rd, rdd) = assumptions::matching_residuals(plant);
     let matched = rd <= assumptions::MATCHING_TOL && rdd <= assumptions::MATCHING_TOL;
@@ -231,55 +315,42 @@ fn decide_case(plant: &Plant, choice: CaseChoice) -> Result<CaseReport, DesignEr
     Ok(CaseReport { case, chosen_by: choice, matching_residual_d: rd, matching_residual_dd: rdd })
 }
 
-fn lmi_failure(id: &str, r: &LmiResult) -> FailedCondition {
-    let what = if r.decided { "is infeasible" } else { "is undecided (neither certified nor refuted)" };
-    FailedCondition {
-        id: id.into(),
+/// Assumption 5 (SPEC §1): T = [W B] invertible, with margin 1/cond T.
+fn t_invertible(form: &RegularForm) -> AssumptionCheck {
+    AssumptionCheck {
+        id: "A5.T_invertible".into(),
+        ok: form.t_cond.is_finite(),
         detail: format!(
-            "{} {what}: status {}, relative margin t* = {:.3e} (needs > {:.1e}), certificate max eigenvalue {:.3e}{}",
-            r.criterion,
-            r.status,
-            r.margin,
-            r.margin_tol,
-            r.certificate_max_eig,
-            if r.certificate_agrees { "" } else { " — the independent check disagrees with the solver" }
+            "T = [W B] has condition number {:.4e}; ‖T T⁻¹ − I‖ = {:.2e}",
+            form.t_cond, form.t_inverse_residual
         ),
-        // Signed like every other margin of the verdict: t* − tol, negative = how far short.
-        margin: (r.margin - r.margin_tol).is_finite().then_some(r.margin - r.margin_tol),
-        undecided: !r.decided,
+        margin: Some(1.0 / form.t_cond),
     }
 }
 
-/// Run the whole design (SPEC §1–§7) and the verdict (§9).
-pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
-    let plant = &req.plant;
-    let c = req.constants;
-    let mut checks = assumptions::check(plant);
-    let case = decide_case(plant, req.case)?;
-    let surface = surface::build(plant, &req.surface, c.beta, req.fc_tolerance)?;
-    checks.push(AssumptionCheck {
-        id: "A5.T_invertible".into(),
-        ok: surface.form.t_cond.is_finite(),
-        detail: format!(
-            "T = [W B] has condition number {:.4e}; ‖T T⁻¹ − I‖ = {:.2e}",
-            surface.form.t_cond, surface.form.t_inverse_residual
-        ),
-        margin: Some(1.0 / surface.form.t_cond),
-    });
-    let form = &surface.form;
-    let mut obs = observer::analyse(plant, &surface, c.beta, &req.lmi);
-
-    let nrm = GainNorms::new(plant, &surface.s, &form.w);
-    let g = gains::gains(plant, &nrm, case.case, req.gain_rule, c.alpha, c.epsilon, c.margin);
-
-    let data = SlidingData {
+/// The sliding motion's data of SPEC §6: Ā = J, Ād = Jd, D̄ = W^gD, D̄d = W^gDd, Ē = EW,
+/// Ēd = EdW.
+fn sliding_data(plant: &Plant, form: &RegularForm) -> SlidingData {
+    SlidingData {
         a: form.j.clone(),
         ad: form.jd.clone(),
         d: &form.wg * &plant.d,
         dd: &form.wg * &plant.dd,
         e: &plant.e * &form.w,
         ed: &plant.ed * &form.w,
-    };
+    }
+}
+
+/// The sliding-mode certificates of SPEC §6 — the paper's (37) corrected, the
+/// delay-independent LK condition (38), and on request the delay-dependent bisection and the
+/// delay charts — plus the nominal chart of (J, Jd), which is also the observer error's (13).
+fn sliding_certificates(
+    req: &DesignRequest,
+    form: &RegularForm,
+    data: &SlidingData,
+) -> (Option<crate::delay::DelayChart>, SlidingReport) {
+    let plant = &req.plant;
+    let c = req.constants;
     // Delay searches run in the sliding motion's own time scale T = 1/max(‖J‖, ‖Jd‖), so that a
     // change of the model's time unit moves the cap and the tolerance with it.
     let j_rate = norm2(&form.j).max(norm2(&form.jd));
@@ -296,45 +367,67 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
         };
         let robust = (data.d.ncols() > 0 && data.e.nrows() > 0) || (data.dd.ncols() > 0 && data.ed.nrows() > 0);
         let nominal = crate::delay::delay_chart(&form.j, &form.jd, None, &spec);
-        let sliding = if robust { crate::delay::with_robust(nominal.clone(), &data, &spec) } else { nominal.clone() };
+        let sliding = if robust { crate::delay::with_robust(nominal.clone(), data, &spec) } else { nominal.clone() };
         (Some(nominal), Some(sliding))
     } else {
         (None, None)
     };
-    obs.delay_chart = observer_chart;
     let sliding = SlidingReport {
-        paper: lmi::sliding_paper(&data, c.mu1, c.mu2, &req.lmi),
-        lk_delay_independent: lmi::sliding_lk_delay_independent(&data, plant.delay.rate_bound, &req.lmi),
+        paper: lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),
+        lk_delay_independent: lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi),
         delay_dependent: req
             .delay_dependent
             .then(|| lmi::max_delay_jensen(&form.j, &form.jd, plant.delay.rate_bound, &req.lmi, tol, cap)),
         delay_chart: sliding_chart,
     };
+    (observer_chart, sliding)
+}
 
-    // η dynamics (18)/(27).
-    let eta = match (obs.k, obs.rate) {
-        (Some(k), Some(lambda)) => {
-            let (fc, fs, fsd) = match case.case {
-                Case::Matched => (0.0, 0.0, 0.0),
-                Case::Mismatched => {
-                    let wgd = norm2(&data.d);
-                    let wgdd = norm2(&data.dd);
-                    // (27) bounds ‖z_d‖ by β2‖z‖ while (33)/(35) bound the same ratio by ε2;
-                    // one ratio needs one constant: the larger of the two is used here.
-                    let zd_ratio = c.beta.max(c.epsilon);
-                    (
-                        k * c.gamma * (wgd * norm2(&data.e) + zd_ratio * wgdd * norm2(&data.ed)),
-                        k * wgd * norm2(&(&plant.e * &plant.b)),
-                        k * wgdd * norm2(&(&plant.ed * &plant.b)),
-                    )
-                }
-            };
-            Some(EtaDynamics { lambda, k, eta0: k * c.e0, forcing_const: fc, forcing_sigma: fs, forcing_sigma_d: fsd })
+/// The η dynamics of SPEC §4, the bound ‖e‖ ≤ η the controller (22)/(32) integrates online,
+/// with λ = λmax + kβ‖Jd‖ and η(0) = k e0: Case 1 (18) η1' = λη1; Case 2 (27)
+/// η2' = λη2 + kγ(‖W^gD‖‖EW‖ + β2‖W^gDd‖‖EdW‖) + k(‖W^gD‖‖EB‖‖σ‖ + ‖W^gDd‖‖EdB‖‖σ_d‖) with
+/// β2 = max(β, ε). None without a finite k and rate.
+fn eta_dynamics(
+    plant: &Plant,
+    case: Case,
+    c: &Constants,
+    obs: &ObserverReport,
+    data: &SlidingData,
+) -> Option<EtaDynamics> {
+    let (Some(k), Some(lambda)) = (obs.k, obs.rate) else { return None };
+    let (fc, fs, fsd) = match case {
+        Case::Matched => (0.0, 0.0, 0.0),
+        Case::Mismatched => {
+            let wgd = norm2(&data.d);
+            let wgdd = norm2(&data.dd);
+            // (27) bounds ‖z_d‖ by β2‖z‖ while (33)/(35) bound the same ratio by ε2;
+            // one ratio needs one constant: the larger of the two is used here.
+            let zd_ratio = c.beta.max(c.epsilon);
+            (
+                k * c.gamma * (wgd * norm2(&data.e) + zd_ratio * wgdd * norm2(&data.ed)),
+                k * wgd * norm2(&(&plant.e * &plant.b)),
+                k * wgdd * norm2(&(&plant.ed * &plant.b)),
+            )
         }
-        _ => None,
     };
+    Some(EtaDynamics { lambda, k, eta0: k * c.e0, forcing_const: fc, forcing_sigma: fs, forcing_sigma_d: fsd })
+}
 
-    // The verdict (SPEC §9): every condition, with its margin.
+/// The verdict (SPEC §9): every failed condition, with its signed margin — the assumptions,
+/// FC = S, Route A's spectrum, J Hurwitz, the rate λ < 0, LMI (17), a sliding certificate,
+/// β's self-consistency and the identities (6).
+#[allow(clippy::too_many_arguments)]
+fn verdict(
+    plant: &Plant,
+    c: &Constants,
+    checks: &[AssumptionCheck],
+    case: Case,
+    surface: &Surface,
+    obs: &ObserverReport,
+    sliding: &SlidingReport,
+    data: &SlidingData,
+) -> Vec<FailedCondition> {
+    let form = &surface.form;
     let mut reasons = Vec::new();
     for a in checks.iter().filter(|a| !a.ok && a.id != "matching") {
         reasons.push(FailedCondition {
@@ -408,7 +501,7 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
 
     // Self-consistency of β (SPEC §4): needed wherever β multiplies something, i.e. when
     // k‖Jd‖ > 0 (the rate) or, in Case 2, when ‖W^gDd‖‖EdW‖ > 0 (the forcing of (27)).
-    let beta_matters = obs.jd_norm > 0.0 || (case.case == Case::Mismatched && norm2(&data.dd) * norm2(&data.ed) > 0.0);
+    let beta_matters = obs.jd_norm > 0.0 || (case == Case::Mismatched && norm2(&data.dd) * norm2(&data.ed) > 0.0);
     if beta_matters && obs.rate.is_some_and(|r| r < 0.0) {
         match obs.beta_self_consistent {
             Some(b) if c.beta >= b => {}
@@ -453,7 +546,35 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
             undecided: false,
         });
     }
+    reasons
+}
 
+/// One failed LMI condition of the verdict: its status, margin t* against the tolerance and
+/// certificate check (SPEC §7).
+fn lmi_failure(id: &str, r: &LmiResult) -> FailedCondition {
+    let what = if r.decided { "is infeasible" } else { "is undecided (neither certified nor refuted)" };
+    FailedCondition {
+        id: id.into(),
+        detail: format!(
+            "{} {what}: status {}, relative margin t* = {:.3e} (needs > {:.1e}), certificate max eigenvalue {:.3e}{}",
+            r.criterion,
+            r.status,
+            r.margin,
+            r.margin_tol,
+            r.certificate_max_eig,
+            if r.certificate_agrees { "" } else { " — the independent check disagrees with the solver" }
+        ),
+        // Signed like every other margin of the verdict: t* − tol, negative = how far short.
+        margin: (r.margin - r.margin_tol).is_finite().then_some(r.margin - r.margin_tol),
+        undecided: !r.decided,
+    }
+}
+
+/// What is worth knowing that does not invalidate the design: the gain notes, a Route B K on
+/// its box, which sliding certificate holds, a transient constant k still growing at the
+/// horizon, what the delay charts and the delay-dependent criterion certify against d̄.
+fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport) -> Vec<String> {
+    let form = &surface.form;
     let mut warnings = g.notes.clone();
     if let Some(rb) = surface.route_b.as_ref().filter(|rb| rb.on_box) {
         warnings.push(format!(
@@ -495,51 +616,5 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
             ));
         }
     }
-
-    let controller = ControllerDesign {
-        case: case.case,
-        s: surface.s.clone(),
-        f: surface.f.clone(),
-        w: form.w.clone(),
-        wg: form.wg.clone(),
-        j: form.j.clone(),
-        jd: form.jd.clone(),
-        wg_a_b: obs.wg_a_b.clone(),
-        wg_ad_b: obs.wg_ad_b.clone(),
-        k1: g.k1,
-        k2: g.k2,
-        k3: g.k3,
-        k4: g.k4,
-        alpha: c.alpha,
-        eta,
-    };
-    let verdict = if reasons.is_empty() {
-        Verdict::Valid
-    } else if reasons.iter().all(|r| r.undecided) {
-        Verdict::Undecided
-    } else {
-        Verdict::Invalid
-    };
-    Ok(DesignReport {
-        name: req.name.clone(),
-        dims: Dims { n: plant.n(), m: plant.m(), p: plant.p() },
-        assumptions: checks,
-        case,
-        valid: reasons.is_empty(),
-        verdict,
-        reasons,
-        warnings,
-        reaching_time_bound: ReachingTimeBound {
-            alpha: c.alpha,
-            secs_per_unit_sigma: 1.0 / c.alpha,
-            formula: "t_r ≤ ‖σ(0)‖/α".into(),
-        },
-        controller,
-        observer: obs,
-        gains: g,
-        gain_norms: nrm,
-        sliding,
-        surface,
-        constants: c,
-    })
+    warnings
 }
