@@ -291,16 +291,17 @@ impl Fair {
     fn new(v: &Value) -> Self {
         let req = request(v);
         let prepared = prepare(&req).expect("design");
-        let cd = &prepared.design().expect("a design").controller;
+        let design = prepared.design().expect("a design");
+        let (sf, obs, cd) = (&design.surface, &design.observer, &design.controller);
         let pl = &req.design.plant;
         assert!(
-            pl.n() == 3 && pl.m() == 1 && cd.wg.nrows() == 2,
+            pl.n() == 3 && pl.m() == 1 && sf.form.wg.nrows() == 2,
             "the fair reference is written for n = 3, m = 1, q = 2"
         );
         assert!(pl.d.ncols() == 1 && pl.e.nrows() == 1 && pl.dd.ncols() == 1 && pl.ed.nrows() == 1, "one-column D, Dd");
-        let fcm = &cd.f * &pl.c;
-        let advm = pl.d.transpose() * cd.s.transpose();
-        let advdm = pl.dd.transpose() * cd.s.transpose();
+        let fcm = &sf.f * &pl.c;
+        let advm = pl.d.transpose() * sf.s.transpose();
+        let advdm = pl.dd.transpose() * sf.s.transpose();
         let eta = cd.eta.expect("η dynamics");
         use nalgebra::DMatrix;
         fn m3<const R: usize, const C: usize>(m: &DMatrix<f64>) -> [[f64; C]; R] {
@@ -324,10 +325,10 @@ impl Fair {
             fc: row(&fcm),
             adv: advm[(0, 0)],
             advd: advdm[(0, 0)],
-            j: m3(&cd.j),
-            jd: m3(&cd.jd),
-            wgab: col(&cd.wg_a_b),
-            wgadb: col(&cd.wg_ad_b),
+            j: m3(&sf.form.j),
+            jd: m3(&sf.form.jd),
+            wgab: col(&obs.wg_a_b),
+            wgadb: col(&obs.wg_ad_b),
             k: [cd.k1, cd.k2, cd.k3, cd.k4],
             eta: [eta.lambda, eta.forcing_const, eta.forcing_sigma, eta.forcing_sigma_d, eta.eta0],
             k_xi: pl.k_xi,

@@ -7,13 +7,12 @@
 //! with its margin. Only input that makes the method meaningless (rank-deficient B or CB,
 //! a singular T) is an error.
 
-use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::assumptions::{self, AssumptionCheck};
 use crate::bounds::EtaDynamics;
 use crate::gains::{self, Case, GainNorms, Gains};
-use crate::linalg::{norm2, serde_rows};
+use crate::linalg::norm2;
 use crate::lmi::{self, DelayBoundResult, LmiResult, SlidingData};
 use crate::observer::{self, ObserverReport};
 use crate::params::{CaseChoice, Constants};
@@ -139,36 +138,14 @@ impl Verdict {
     }
 }
 
-/// What the simulator needs to run the closed loop: the observer (12), the bound dynamics
-/// η of (18)/(27) and the controller (22)/(32).
+/// What the simulator runs beyond the surface and the observer: the case, the gains of the
+/// controller (22)/(32) and the bound dynamics η of (18)/(27). The simulator (`sim::model`)
+/// takes S, F, W^g, J and Jd from the report's `surface` and W^g A B, W^g Ad B from its
+/// `observer`: each matrix is in the report once.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerDesign {
     /// Case.
     pub case: Case,
-    /// S (m×n).
-    #[serde(rename = "S", with = "serde_rows")]
-    pub s: DMatrix<f64>,
-    /// F (m×p).
-    #[serde(rename = "F", with = "serde_rows")]
-    pub f: DMatrix<f64>,
-    /// W (n×(n−m)).
-    #[serde(rename = "W", with = "serde_rows")]
-    pub w: DMatrix<f64>,
-    /// W^g ((n−m)×n).
-    #[serde(rename = "Wg", with = "serde_rows")]
-    pub wg: DMatrix<f64>,
-    /// J.
-    #[serde(rename = "J", with = "serde_rows")]
-    pub j: DMatrix<f64>,
-    /// Jd.
-    #[serde(rename = "Jd", with = "serde_rows")]
-    pub jd: DMatrix<f64>,
-    /// W^g A B.
-    #[serde(rename = "WgAB", with = "serde_rows")]
-    pub wg_a_b: DMatrix<f64>,
-    /// W^g Ad B.
-    #[serde(rename = "WgAdB", with = "serde_rows")]
-    pub wg_ad_b: DMatrix<f64>,
     /// k1.
     pub k1: f64,
     /// k2.
@@ -259,23 +236,7 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     // §9: every failed condition, then what is worth knowing besides.
     let reasons = verdict(plant, &c, &checks, case.case, &surface, &obs, &sliding, &data);
     let warnings = warnings(plant, &g, &surface, &sliding);
-    let controller = ControllerDesign {
-        case: case.case,
-        s: surface.s.clone(),
-        f: surface.f.clone(),
-        w: form.w.clone(),
-        wg: form.wg.clone(),
-        j: form.j.clone(),
-        jd: form.jd.clone(),
-        wg_a_b: obs.wg_a_b.clone(),
-        wg_ad_b: obs.wg_ad_b.clone(),
-        k1: g.k1,
-        k2: g.k2,
-        k3: g.k3,
-        k4: g.k4,
-        alpha: c.alpha,
-        eta,
-    };
+    let controller = ControllerDesign { case: case.case, k1: g.k1, k2: g.k2, k3: g.k3, k4: g.k4, alpha: c.alpha, eta };
     let verdict = Verdict::of(&reasons);
     Ok(DesignReport {
         name: req.name.clone(),

@@ -609,11 +609,10 @@ function matrixBlock(name, m) {
 
 function renderSurface(report) {
   const s = report.surface || {};
-  const c = report.controller || {};
   const box = $('#surface');
   box.replaceChildren();
   box.append(el('p', {}, `route ${s.route}; FC = S residual ${fmt(s.fc_residual)} (${s.realizable ? 'realizable' : 'NOT realizable'}); case ${report.case?.case}; observer rate λ = ${fmt(report.observer?.rate)}; k = ${fmt(report.observer?.k)}; reaching time ≤ ‖σ(0)‖ · ${fmt(report.reaching_time_bound?.secs_per_unit_sigma)} s`));
-  for (const [name, m] of [['S', s.S ?? c.S], ['F', s.F ?? c.F], ['J', c.J], ['Jd', c.Jd], ['W', c.W], ['eig(J)', s.eig_J ?? s.eig_j]]) {
+  for (const [name, m] of [['S', s.S], ['F', s.F], ['J', s.J], ['Jd', s.Jd], ['W', s.W], ['eig(J)', s.eig_J]]) {
     const b = matrixBlock(name, m);
     if (b) box.append(b);
   }

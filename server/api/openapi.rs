@@ -346,7 +346,13 @@ fn schemas() -> Value {
                 "sliding": { "type": "object", "properties": { "paper": { "$ref": "#/components/schemas/LmiResult" },
                     "lk_delay_independent": { "$ref": "#/components/schemas/LmiResult" },
                     "delay_dependent": { "$ref": "#/components/schemas/DelayBoundResult" } } },
-                "reaching_time_bound": { "type": "object" }, "controller": { "type": "object" }, "constants": { "$ref": "#/components/schemas/Constants" },
+                "reaching_time_bound": { "type": "object" },
+                "controller": { "type": "object", "description": "what the simulator runs besides surface (F, S, Wg, J, Jd) and observer (WgAB, WgAdB)",
+                    "required": ["case", "k1", "k2", "k3", "k4", "alpha", "eta"], "additionalProperties": false, "properties": {
+                    "case": { "enum": ["matched", "mismatched"] }, "k1": num, "k2": num, "k3": num, "k4": num, "alpha": num,
+                    "eta": { "type": ["object", "null"], "description": "η dynamics (18)/(27); null without a finite k", "properties": {
+                        "lambda": num, "k": num, "eta0": num, "forcing_const": num, "forcing_sigma": num, "forcing_sigma_d": num } } } },
+                "constants": { "$ref": "#/components/schemas/Constants" },
                 "valid": { "type": "boolean" },
                 "verdict": { "enum": ["valid", "invalid", "undecided"], "description": "undecided: every failed condition is an LMI that was not decided (a solve stopped by a limit)" },
                 "reasons": { "type": "array", "items": { "type": "object", "properties": { "id": { "type": "string" }, "detail": { "type": "string" }, "margin": opt_num, "undecided": { "type": "boolean" } } } },

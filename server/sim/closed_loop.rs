@@ -742,7 +742,7 @@ mod tests {
         let req = SimulateRequest::try_from(dto).expect("request");
         let report = crate::design::design(&req.design).expect("design");
         let spec = &req.simulation;
-        let model = Model::new(&req.design.plant, Some(&report.controller), req.design.constants, spec);
+        let model = Model::new(&req.design.plant, Some(&report), req.design.constants, spec);
         assert!(model.is::<Fix<3, 1, 2, 1, 1, 1, 1, 20>>());
         for plan in super::super::batch::plans(spec) {
             let (a, _) = run_one_sized::<Fix<3, 1, 2, 1, 1, 1, 1, 20>>(&model, spec, &plan, false, &[]);

@@ -243,8 +243,7 @@ pub fn prepare(req: &SimulateRequest) -> Result<Prepared, SimError> {
             );
         }
     }
-    let model =
-        model::Model::new(&req.design.plant, report.as_ref().map(|r| &r.controller), req.design.constants, &spec);
+    let model = model::Model::new(&req.design.plant, report.as_ref(), req.design.constants, &spec);
     if spec.delay.min() < spec.step {
         warnings.push(format!(
             "the delay dips to {} s, below the step h = {} s: delayed values inside the current step are extrapolated from the last step's Hermite cubic (see metrics.extrapolated_delay_lookups)",

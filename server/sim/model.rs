@@ -16,7 +16,7 @@ use serde::Serialize;
 use super::kernels::{Mat, matvec};
 use super::request::{ControllerKind, SimulationSpec};
 use crate::bounds::EtaDynamics;
-use crate::design::ControllerDesign;
+use crate::design::DesignReport;
 use crate::gains::Case;
 use crate::plant::Plant;
 use crate::request::Constants;
@@ -103,27 +103,30 @@ pub struct Model {
 }
 
 impl Model {
-    /// Build the loop from the plant and (optionally) the controller design.
-    pub fn new(plant: &Plant, design: Option<&ControllerDesign>, constants: Constants, spec: &SimulationSpec) -> Self {
+    /// Build the loop from the plant and (optionally) the design: F, S, W^g, J and Jd from its
+    /// `surface`, W^g A B and W^g Ad B from its `observer`, the case, gains and η from its
+    /// `controller`.
+    pub fn new(plant: &Plant, design: Option<&DesignReport>, constants: Constants, spec: &SimulationSpec) -> Self {
         let n = plant.n();
         let m = plant.m();
         let p = plant.p();
         let (q, fc, wg, j, jd, wgab, wgadb, adv_a, adv_ad, gains, eta) = match design {
-            Some(cd) => {
-                let q = cd.w.ncols();
-                let fc = &cd.f * &plant.c;
+            Some(d) => {
+                let (sf, obs, cd) = (&d.surface, &d.observer, &d.controller);
+                let q = sf.form.w.ncols();
+                let fc = &sf.f * &plant.c;
                 // Adversarial Σ direction a = DᵀSᵀσ (σ = F C x).
-                let adv_a = plant.d.transpose() * cd.s.transpose();
-                let adv_ad = plant.dd.transpose() * cd.s.transpose();
+                let adv_a = plant.d.transpose() * sf.s.transpose();
+                let adv_ad = plant.dd.transpose() * sf.s.transpose();
                 let gains = LoopGains { k1: cd.k1, k2: cd.k2, k3: cd.k3, k4: cd.k4, alpha: cd.alpha };
                 (
                     q,
                     fc,
-                    cd.wg.clone(),
-                    cd.j.clone(),
-                    cd.jd.clone(),
-                    cd.wg_a_b.clone(),
-                    cd.wg_ad_b.clone(),
+                    sf.form.wg.clone(),
+                    sf.form.j.clone(),
+                    sf.form.jd.clone(),
+                    obs.wg_a_b.clone(),
+                    obs.wg_ad_b.clone(),
                     adv_a,
                     adv_ad,
                     Some(gains),
@@ -188,7 +191,7 @@ impl Model {
             active: spec.controller == ControllerKind::Ftsmc && design.is_some(),
             gains,
             eta,
-            case: design.map(|cd| cd.case),
+            case: design.map(|d| d.controller.case),
             delta: spec.delta,
             hold_steps: spec.hold_steps,
             k_xi: plant.k_xi,
