@@ -66,7 +66,8 @@ def main():
                 continue
             print(f"== {name}\n{run.stdout.rstrip()}")
             theirs = json.loads(run.stdout.strip().splitlines()[-1])
-            ours = {k: v for k, v in studio.items() if v.get("status") not in ("unsolved", "invalid_input")}
+            # Results without a solved problem (not exported; listed in the script's header).
+            ours = {k: v for k, v in studio.items() if v.get("status") not in ("unsolved", "invalid_input", "setup_error")}
             if set(theirs) != set(ours):
                 failures.append(f"{name}: criteria differ: script {sorted(theirs)} vs studio {sorted(ours)}")
             for key in sorted(set(theirs) & set(ours)):

@@ -21,6 +21,7 @@ import base64
 import glob
 import json
 import re
+import shutil
 import subprocess
 import sys
 
@@ -48,6 +49,7 @@ def body_of(message):
 
 def main():
     st, base, report_dir = sys.argv[1:4]
+    shutil.rmtree(report_dir, ignore_errors=True)  # judge this run's report, never an older one
     cmd = [st, "run", f"{base}/api/openapi.json", "--checks", "all", "-n", "40", "--seed", "1",
            "--report", "ndjson", "--report-dir", report_dir, "--no-color"]
     print("==", " ".join(cmd))
@@ -55,6 +57,9 @@ def main():
     summary = run.stdout[run.stdout.find("SUMMARY"):] if "SUMMARY" in run.stdout else run.stdout[-3000:]
     print(summary.strip())
     files = sorted(glob.glob(f"{report_dir}/*.ndjson"))
+    if run.returncode not in (0, 1):  # 0: nothing found, 1: findings (judged below)
+        print(f"FAIL: schemathesis exited with {run.returncode}:", run.stderr[-2000:])
+        sys.exit(1)
     if not files:
         print("FAIL: schemathesis wrote no report:", run.stderr[-2000:])
         sys.exit(1)

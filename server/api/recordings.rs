@@ -194,11 +194,20 @@ impl RecordingStore {
         if owned {
             self.own(&id.to_string());
         }
+        let disown = || {
+            self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).remove(&id);
+        };
         if let Err(e) = std::fs::rename(&tmp, &fin) {
             let _ = std::fs::remove_file(&tmp);
+            disown();
             return Err(StoreError::Io(e));
         }
-        self.enforce_retention().map_err(StoreError::Io)?;
+        if let Err(e) = self.enforce_retention() {
+            // The recording is there but its caller sees a failure and will not keep it.
+            let _ = std::fs::remove_file(&fin);
+            disown();
+            return Err(StoreError::Io(e));
+        }
         Ok(id)
     }
 

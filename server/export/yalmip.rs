@@ -24,9 +24,11 @@ fn row<T: std::fmt::Display>(v: impl IntoIterator<Item = T>) -> String {
     format!("[{}]", v.into_iter().map(|x| x.to_string()).collect::<Vec<_>>().join(" "))
 }
 
-/// A MATLAB string literal (quotes doubled).
+/// A MATLAB string literal on one line: quotes doubled, control characters (a newline would
+/// end the comment or the literal it stands in) written as spaces.
 fn s(text: &str) -> String {
-    format!("'{}'", text.replace('\'', "''"))
+    let one_line: String = text.chars().map(|c| if c.is_control() { ' ' } else { c }).collect();
+    format!("'{}'", one_line.replace('\'', "''"))
 }
 
 /// The data of one criterion as MATLAB statements filling `problems{q}` (1-based indices).
@@ -263,15 +265,20 @@ for q = 1:numel(problems)
   for k = 1:numel(P.lmis)
     if isempty(Morig{k}), continue; end
     m = value(Morig{k}); m = (m + m') / 2;
+    ms = value(Mscal{k});
+    if ~all(isfinite(m(:))) || ~all(isfinite(ms(:)))   % no point returned (e.g. no solver)
+      passes = false; scaled_max = NaN; continue;
+    end
     s = 0;
     for n = 1:numel(Tnorm{k}), s = s + norm(value(Tnorm{k}{n}), 'fro'); end
     passes = passes && max(eig(m)) < -8 * eps * size(m, 1) * s;
-    ms = value(Mscal{k}); scaled_max = max(scaled_max, max(eig((ms + ms') / 2)));
+    scaled_max = max(scaled_max, max(eig((ms + ms') / 2)));
   end
   for v = 1:nv
     mv = P.mat_vars{v};
     if strcmp(mv{2}, 'sym_pd') && mv{3} > 0
       x = mv{5} * value(Xh{v}); xs = value(Xh{v});
+      if ~all(isfinite(x(:))), passes = false; scaled_max = NaN; continue; end
       passes = passes && -min(eig((x + x') / 2)) < -8 * eps * mv{3} * norm(x, 'fro');
       scaled_max = max(scaled_max, -min(eig((xs + xs') / 2)));
     end
@@ -284,7 +291,7 @@ for q = 1:numel(problems)
     end
   end
   passes = passes && all(isfinite(margin));
-  certifies = passes && scaled_max < -tol;
+  certifies = passes && isfinite(scaled_max) && scaled_max < -tol;
   solved = diagnostics.problem == 0;
   if solved && margin > tol
     if passes, feasible = 'true'; else, feasible = 'null'; end

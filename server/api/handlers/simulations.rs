@@ -238,6 +238,11 @@ pub(super) fn submit_job(state: &AppState, req: SimulateRequest, body: &str) -> 
 }
 
 pub(super) fn fail_job(state: &AppState, job: &jobs::Job, e: &ApiError) {
+    // A job's failure is never an HTTP response, so the studio's own faults are logged here,
+    // under the reference the stored problem gives the client.
+    if e.status().is_server_error() {
+        tracing::error!(job = job.id(), error = %e, reference = %e.reference(), "a job failed");
+    }
     let problem = serde_json::to_string(&e.problem()).unwrap_or_else(|_| "{}".into());
     if let Err(err) = state.store().fail_job(job.id(), &problem) {
         tracing::error!(job = job.id(), error = %err, "cannot store the job's failure");
