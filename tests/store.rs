@@ -119,6 +119,27 @@ fn a_foreign_store_file_stops_the_start_untouched() {
     assert_eq!(std::fs::read(&db).unwrap(), b"these are my notes, not a database");
 }
 
+/// A second studio on a data directory in use stops at start, naming the lock and the
+/// directory; once the first is gone (killed), the directory can be served again.
+#[test]
+fn one_studio_per_data_directory() {
+    let data = tempfile::tempdir().unwrap();
+    let first = common::serve(&["--addr", "127.0.0.1:0"], data.path());
+    let out = Command::new(common::BIN)
+        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(data.path())
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lock = data.path().join("studio.lock");
+    assert!(err.contains(&lock.display().to_string()) && err.contains("another studio"), "{err}");
+    drop(first); // kill -9 and wait: the OS releases the lock
+    let again = common::serve(&["--addr", "127.0.0.1:0"], data.path());
+    assert_eq!(common::http(again.port, "GET", "/api/health", None, None).0, 200);
+}
+
 /// History pages newest first (`next_before`), and a delete takes the recording file too.
 #[test]
 fn history_pages_and_deletes_with_the_recording() {

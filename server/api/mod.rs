@@ -207,6 +207,9 @@ struct Inner {
     access: Access,
     store: crate::store::Store,
     started: Instant,
+    /// `DATA_DIR/studio.lock`, locked for as long as this studio runs (see
+    /// [`AppState::with_access`]); the lock goes with the file handle.
+    _data_lock: std::fs::File,
 }
 
 impl AppState {
@@ -225,6 +228,22 @@ impl AppState {
     ) -> std::io::Result<Self> {
         let data_dir = data_dir.into();
         std::fs::create_dir_all(&data_dir)?;
+        // One studio per data directory: two would sweep each other's recordings and mark each
+        // other's running jobs "interrupted by a restart". An advisory lock on a file of its own
+        // (released by the OS when the process ends, also on kill -9).
+        let lock_path = data_dir.join("studio.lock");
+        let data_lock = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&lock_path)?;
+        match data_lock.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(std::io::Error::other(format!(
+                    "{} is locked: another studio is serving from {}; stop it, or start this one with another --data-dir",
+                    lock_path.display(),
+                    data_dir.display()
+                )));
+            }
+            Err(std::fs::TryLockError::Error(e)) => return Err(e),
+        }
         let recordings = RecordingStore::open_unswept(data_dir.join("recordings"), limits.recordings)?;
         // The store refuses a file that is not its own, naming it (never overwrites it).
         let (store, interrupted) =
@@ -264,6 +283,7 @@ impl AppState {
             access,
             store,
             started: Instant::now(),
+            _data_lock: data_lock,
         })))
     }
 
