@@ -5,7 +5,6 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::{get_bytes, http, serve};
@@ -107,14 +106,7 @@ fn a_foreign_store_file_stops_the_start_untouched() {
     let data = tempfile::tempdir().unwrap();
     let db = data.path().join("studio.db");
     std::fs::write(&db, b"these are my notes, not a database").unwrap();
-    let out = Command::new(common::BIN)
-        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
-        .arg(data.path())
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = common::serve_refused(data.path());
     assert!(err.contains(&db.display().to_string()) && err.contains("not a studio store"), "{err}");
     assert_eq!(std::fs::read(&db).unwrap(), b"these are my notes, not a database");
 }
@@ -125,14 +117,7 @@ fn a_foreign_store_file_stops_the_start_untouched() {
 fn one_studio_per_data_directory() {
     let data = tempfile::tempdir().unwrap();
     let first = common::serve(&["--addr", "127.0.0.1:0"], data.path());
-    let out = Command::new(common::BIN)
-        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
-        .arg(data.path())
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = common::serve_refused(data.path());
     let lock = data.path().join("studio.lock");
     assert!(err.contains(&lock.display().to_string()) && err.contains("another studio"), "{err}");
     drop(first); // kill -9 and wait: the OS releases the lock

@@ -67,6 +67,18 @@ pub fn serve(args: &[&str], data: &std::path::Path) -> Served {
     Served { child, lines, port }
 }
 
+/// Start `ftsmc-studio serve` on `data` expecting it to refuse to start: its stderr.
+pub fn serve_refused(data: &std::path::Path) -> String {
+    let out = Command::new(BIN)
+        .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+        .arg(data)
+        .stdin(Stdio::null())
+        .output()
+        .expect("the binary runs");
+    assert!(!out.status.success(), "the studio started on {}", data.display());
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 /// One HTTP/1.1 request to 127.0.0.1:port; the status and the body.
 pub fn http(port: u16, method: &str, path: &str, token: Option<&str>, body: Option<&str>) -> (u16, String) {
     let mut s = TcpStream::connect(("127.0.0.1", port)).expect("connect");
