@@ -123,12 +123,20 @@ impl RecordingStore {
     /// of the recording form are ignored.
     pub fn own(&self, raw_id: &str) {
         if let Some(id) = RecordingId::parse(raw_id) {
-            self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).insert(id);
+            self.owned_set().insert(id);
         }
     }
 
     fn is_owned(&self, id: &RecordingId) -> bool {
-        self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).contains(id)
+        self.owned_set().contains(id)
+    }
+
+    fn disown(&self, id: &RecordingId) {
+        self.owned_set().remove(id);
+    }
+
+    fn owned_set(&self) -> std::sync::MutexGuard<'_, HashSet<RecordingId>> {
+        self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// [`RecordingStore::open_unswept`], then the retention sweep (a directory no store owns
@@ -165,7 +173,7 @@ impl RecordingStore {
     /// no longer owned.
     pub fn delete(&self, raw_id: &str) -> bool {
         if let Some(id) = RecordingId::parse(raw_id) {
-            self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).remove(&id);
+            self.disown(&id);
         }
         self.find(raw_id).is_some_and(|p| std::fs::remove_file(p).is_ok())
     }
@@ -194,18 +202,15 @@ impl RecordingStore {
         if owned {
             self.own(&id.to_string());
         }
-        let disown = || {
-            self.owned.lock().unwrap_or_else(std::sync::PoisonError::into_inner).remove(&id);
-        };
         if let Err(e) = std::fs::rename(&tmp, &fin) {
             let _ = std::fs::remove_file(&tmp);
-            disown();
+            self.disown(&id);
             return Err(StoreError::Io(e));
         }
         if let Err(e) = self.enforce_retention() {
             // The recording is there but its caller sees a failure and will not keep it.
             let _ = std::fs::remove_file(&fin);
-            disown();
+            self.disown(&id);
             return Err(StoreError::Io(e));
         }
         Ok(id)
