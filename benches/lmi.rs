@@ -1,14 +1,15 @@
 //! Speed of the LMI layer (`cargo bench --bench lmi`): the observer LMI (17) with
 //! J = diag(−1, …, −r) and Jd = 0.3·R, R standard normal (ChaCha8 seed 0, Box–Muller), for
-//! r = 2, 4, 8, 16, 32, solved with each KKT factorisation clarabel offers here (faer, qdldl).
-//! Prints, per case, the wall time of the whole criterion (model → equilibration → cone program
-//! → clarabel → independent check), clarabel's own solve time and its iterations, best and
-//! median of the repetitions. Asserts nothing about time. The same matrices in numpy are what
+//! r = 2, 4, 8, 16, 32, solved by the studio's interior-point method (`ipm`, the default) and
+//! by clarabel with each KKT factorisation it offers here (`faer`, `qdldl`). Prints, per case,
+//! the wall time of the whole criterion (model → equilibration → margin program → solver →
+//! independent check), the solver's own time and its iterations, best and median of the
+//! repetitions. Asserts nothing about time. The same matrices in numpy are what
 //! `benches/peers/cvxpy_peer.py` sends to a running studio.
 
 use std::time::Instant;
 
-use ftsmc_studio::lmi::{KktSolver, LmiSettings, observer_lmi};
+use ftsmc_studio::lmi::{KktSolver, LmiSettings, LmiSolver, observer_lmi};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -24,32 +25,38 @@ fn gaussian(r: usize) -> DMatrix<f64> {
 }
 
 fn main() {
-    // Arguments: sizes (`8 16`), `faer`/`qdldl` to time one factorisation only, `threads=N`.
+    // Arguments: sizes (`8 16`), `ipm`/`faer`/`qdldl` to time one solver only, `threads=N`.
     let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let sizes: Vec<usize> = args.iter().filter_map(|a| a.parse().ok()).collect();
-    let only: Option<KktSolver> = args.iter().find_map(|a| match a.as_str() {
-        "faer" => Some(KktSolver::Faer),
-        "qdldl" => Some(KktSolver::Qdldl),
-        _ => None,
-    });
+    let solvers = [
+        ("ipm", LmiSolver::Ipm, KktSolver::Faer),
+        ("faer", LmiSolver::Clarabel, KktSolver::Faer),
+        ("qdldl", LmiSolver::Clarabel, KktSolver::Qdldl),
+    ];
+    let only: Option<&str> = args.iter().map(String::as_str).find(|a| solvers.iter().any(|s| s.0 == *a));
     let threads: u32 = args.iter().find_map(|a| a.strip_prefix("threads=")?.parse().ok()).unwrap_or(1);
     let sizes = if sizes.is_empty() { vec![2, 4, 8, 16, 32] } else { sizes };
     println!("observer LMI (17), J = diag(-1..-r), Jd = 0.3 R; wall = whole criterion incl. check");
     println!(
         "{:>3} {:>6} {:>10} {:>10} {:>10} {:>5} {:>9} {:>12}",
-        "r", "kkt", "wall best", "wall med", "clarabel", "iter", "status", "margin"
+        "r", "solver", "wall best", "wall med", "solve", "iter", "status", "margin"
     );
     for &r in &sizes {
         let j = DMatrix::from_diagonal(&nalgebra::DVector::from_fn(r, |i, _| -((i + 1) as f64)));
         let jd = gaussian(r) * 0.3;
-        for kkt in [KktSolver::Faer, KktSolver::Qdldl] {
-            if only.is_some_and(|o| o != kkt) {
+        for (name, solver, kkt) in solvers {
+            if only.is_some_and(|o| o != name) {
                 continue;
             }
             if kkt == KktSolver::Qdldl && r > 16 {
                 continue; // minutes per solve (the issue's 30 s limit stopped it after 4 iterations)
             }
-            let settings = LmiSettings::builder().kkt_solver(kkt).kkt_threads(threads).time_limit_secs(600.0).build();
+            let settings = LmiSettings::builder()
+                .solver(solver)
+                .kkt_solver(kkt)
+                .kkt_threads(threads)
+                .time_limit_secs(600.0)
+                .build();
             let reps = match r {
                 0..=8 => 20,
                 9..=16 => 5,
@@ -67,7 +74,7 @@ fn main() {
             let Some(res) = last else { continue };
             println!(
                 "{r:>3} {:>6} {:>8.2}ms {:>8.2}ms {:>8.2}ms {:>5} {:>9} {:>12.4e}",
-                kkt.as_str(),
+                name,
                 walls[0],
                 walls[walls.len() / 2],
                 res.solve_ms,

@@ -298,7 +298,8 @@ fn schemas() -> Value {
             "time_limit_secs": { "type": "number", "exclusiveMinimum": 0, "maximum": 60, "description": "Seconds per solve; `time_limit_s` is accepted as its former name" }, "solver_tol": pos,
             "phi2d_min": pos, "phi2d_max": pos, "phi2d_grid_points": { "type": "integer", "minimum": 1, "maximum": 200 },
             "phi2d_refine_iters": { "type": "integer", "minimum": 0, "maximum": 100 }, "verbose": { "type": "boolean" },
-            "kkt_solver": { "enum": ["faer", "qdldl"], "default": "faer", "description": "clarabel's sparse LDLᵀ of the KKT systems (direct_solve_method)" },
+            "solver": { "enum": ["ipm", "clarabel"], "default": "ipm", "description": "the solver of the margin program: the studio's interior-point method on the Schur complement of the LMI structure (falls back to clarabel on a numerical failure) or clarabel" },
+            "kkt_solver": { "enum": ["faer", "qdldl"], "default": "faer", "description": "clarabel's sparse LDLᵀ of the KKT systems (direct_solve_method), when clarabel solves" },
             "kkt_threads": { "type": "integer", "minimum": 0, "maximum": 256, "default": 1, "description": "threads inside one factorisation (0 = all cores); searches already run independent solves in parallel" } } }));
     m.insert("LmiRequest".into(), json!({ "oneOf": [
             { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad"], "description": "Delay-independent LK stability of x' = A x + Ad x(t − d(t))",

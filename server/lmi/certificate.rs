@@ -408,6 +408,7 @@ mod tests {
             data_scale: 1.0,
             scaled_max_eig: -0.5,
             notes: vec![],
+            solver: crate::lmi::LmiSolver::Ipm,
         };
         let r = certify("t", &p, sol, &LmiSettings::default());
         assert_eq!(r.feasible, None, "a disagreement is undecided");

@@ -1003,7 +1003,10 @@ mod tests {
         }
         let zero = tv(&a, &ad, DelayRate::Bounded(0.0), false);
         let constant = max_delay_jensen(&a, &ad, 0.0, &LmiSettings::default(), 1e-4, 10.0);
-        assert!(zero.h_max <= constant.h_max + 1e-4, "{} vs {}", zero.h_max, constant.h_max);
+        // Up to the bisections' 1e-4 and the margin threshold: near h* the margins fall by
+        // ≈ 2·10⁻⁵ per unit of h (4.4700 → 4.4708: 2.70e-8 → 1.02e-8), so the solvers' 10⁻⁹
+        // accuracy of t* moves where each criterion crosses margin_tol by ≈ 5·10⁻⁵.
+        assert!(zero.h_max <= constant.h_max + 2e-4, "{} vs {}", zero.h_max, constant.h_max);
         assert!(zero.h_max <= 4.472 + 5e-4 && zero.h_max >= 4.472 * (1.0 - 1e-3), "{}", zero.h_max);
         // The old entry point is the bounded-rate form.
         let old = jensen_rcc(&a, &ad, 2.0, 0.5, &LmiSettings::default());
@@ -1068,7 +1071,10 @@ mod tests {
         }
         let zero = tv(&a, &ad, DelayRate::Bounded(0.0), true);
         let constant = max_delay_wirtinger(&a, &ad, &s, 1e-4, 10.0);
-        assert!(zero.h_max <= constant.h_max + 1e-4, "{} vs {}", zero.h_max, constant.h_max);
+        // Up to the bisections' 1e-4 and the margin threshold: near h* the margins fall by
+        // ≈ 2·10⁻⁵ per unit of h (4.4700 → 4.4708: 2.70e-8 → 1.02e-8), so the solvers' 10⁻⁹
+        // accuracy of t* moves where each criterion crosses margin_tol by ≈ 5·10⁻⁵.
+        assert!(zero.h_max <= constant.h_max + 2e-4, "{} vs {}", zero.h_max, constant.h_max);
         assert!(zero.h_max < 6.059 + 1e-3 && zero.h_max >= 6.059 * (1.0 - 1e-3), "{}", zero.h_max);
         for h in [6.18, 6.5, 8.0] {
             for rate in [DelayRate::Bounded(0.0), DelayRate::Unknown] {

@@ -33,6 +33,7 @@ pub mod certificate;
 pub mod criteria;
 pub mod delay_dependent;
 pub mod intervals;
+pub mod ipm;
 pub mod model;
 pub mod observer;
 pub mod robust_delay;
@@ -55,5 +56,5 @@ pub use robust_delay::{
     robust_wirtinger_rcc_time_varying_delay,
 };
 pub use sliding::{PAPER_37, SlidingData, sliding_lk_delay_independent, sliding_paper};
-pub use solve::{KktSolver, LmiSettings, LmiSettingsBuilder, LmiStatus, SettingsError, Solution, solve};
+pub use solve::{KktSolver, LmiSettings, LmiSettingsBuilder, LmiSolver, LmiStatus, SettingsError, Solution, solve};
 pub use svec::{smat, svec};

@@ -160,6 +160,29 @@ impl KktSolver {
     }
 }
 
+/// Which solver runs the margin program. Serialised as `"ipm"` / `"clarabel"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LmiSolver {
+    /// The studio's primal–dual interior-point method on the Schur complement of the LMI
+    /// structure ([`super::ipm`]); falls back to clarabel when it stops on a numerical
+    /// failure or for lack of progress (the result's notes say so).
+    #[default]
+    Ipm,
+    /// clarabel on the conic form of the module doc (with [`LmiSettings::kkt_solver`]).
+    Clarabel,
+}
+
+impl LmiSolver {
+    /// The serialised name.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            LmiSolver::Ipm => "ipm",
+            LmiSolver::Clarabel => "clarabel",
+        }
+    }
+}
+
 /// Settings of the LMI layer. Construct with [`LmiSettings::default`] or
 /// [`LmiSettings::builder`]; every field has a documented default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -211,6 +234,10 @@ pub struct LmiSettings {
     /// Golden-section iterations refining log φ2d around the best grid point. Default `12`.
     #[serde(deserialize_with = "crate::json_int::integer")]
     pub phi2d_refine_iters: usize,
+    /// The solver of the margin program. Default [`LmiSolver::Ipm`] (5–10× faster than
+    /// clarabel on the studio's LMIs, `cargo bench --bench lmi`); [`LmiSolver::Clarabel`]
+    /// solves the same program with clarabel.
+    pub solver: LmiSolver,
 }
 
 impl Default for LmiSettings {
@@ -229,6 +256,7 @@ impl Default for LmiSettings {
             phi2d_refine_iters: 12,
             kkt_solver: KktSolver::Faer,
             kkt_threads: 1,
+            solver: LmiSolver::Ipm,
         }
     }
 }
@@ -316,6 +344,7 @@ impl LmiSettingsBuilder {
     setter!(phi2d_refine_iters, usize);
     setter!(kkt_solver, KktSolver);
     setter!(kkt_threads, u32);
+    setter!(solver, LmiSolver);
 
     /// The settings (validated when used: invalid settings give `invalid_input`).
     pub fn build(self) -> LmiSettings {
@@ -344,10 +373,12 @@ pub struct Solution {
     pub scaled_max_eig: f64,
     /// Notes (why the input was rejected, solver errors).
     pub notes: Vec<String>,
+    /// The solver that produced this solution.
+    pub solver: LmiSolver,
 }
 
 impl Solution {
-    fn failed(p: &LmiProblem, status: LmiStatus, note: String) -> Self {
+    pub(crate) fn failed(p: &LmiProblem, status: LmiStatus, note: String) -> Self {
         Self {
             status,
             margin: f64::NAN,
@@ -357,6 +388,7 @@ impl Solution {
             data_scale: 1.0,
             scaled_max_eig: f64::NAN,
             notes: vec![note],
+            solver: LmiSolver::Ipm,
         }
     }
 }
@@ -450,7 +482,28 @@ pub fn solve(p: &LmiProblem, settings: &LmiSettings) -> Solution {
     }
     let scaling = Scaling::equilibrate(p);
     let scaled = scaling.apply(p);
-    let mut sol = solve_margin_program(&scaled, settings);
+    let mut sol = match settings.solver {
+        LmiSolver::Clarabel => solve_margin_program(&scaled, settings),
+        LmiSolver::Ipm => {
+            let mut ipm = super::ipm::solve_margin_program(&scaled, settings);
+            if matches!(
+                ipm.status,
+                LmiStatus::NumericalError | LmiStatus::InsufficientProgress | LmiStatus::AlmostSolved
+            ) {
+                let why = format!("the interior-point method stopped ({}: {})", ipm.status, ipm.notes.join("; "));
+                let mut c = solve_margin_program(&scaled, settings);
+                if c.status == LmiStatus::Solved {
+                    c.notes.insert(0, format!("{why}; solved with clarabel instead"));
+                    c
+                } else {
+                    ipm.notes = vec![format!("{why}; clarabel did not solve it either ({})", c.status)];
+                    ipm
+                }
+            } else {
+                ipm
+            }
+        }
+    };
     if sol.values.all_finite() {
         sol.scaled_max_eig = super::certificate::check(&scaled, &sol.values).0;
     }
@@ -458,8 +511,9 @@ pub fn solve(p: &LmiProblem, settings: &LmiSettings) -> Solution {
     sol
 }
 
-/// The margin program of the module doc for `p` as given (validated by the caller).
-fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> Solution {
+/// The margin program of the module doc for `p` as given (validated by the caller), solved
+/// by clarabel.
+pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> Solution {
     let lay = Layout::new(p);
     let mut rows = Rows::default();
     let mut cones: Vec<SupportedConeT<f64>> = Vec::new();
@@ -612,6 +666,7 @@ fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> Solution {
         data_scale: p.typical_scale(),
         scaled_max_eig: f64::NAN,
         notes: Vec::new(),
+        solver: LmiSolver::Clarabel,
     }
 }
 
@@ -739,8 +794,8 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let (faer, qdldl) = (
-            LmiSettings::builder().kkt_solver(KktSolver::Faer).build(),
-            LmiSettings::builder().kkt_solver(KktSolver::Qdldl).build(),
+            LmiSettings::builder().solver(LmiSolver::Clarabel).kkt_solver(KktSolver::Faer).build(),
+            LmiSettings::builder().solver(LmiSolver::Clarabel).kkt_solver(KktSolver::Qdldl).build(),
         );
         let mut feasible = 0;
         for case in 0..24 {

@@ -1,0 +1,1257 @@
+//! The margin program of [`super::solve`] (SPEC §7) solved by a primal–dual interior-point
+//! method on the **Schur complement of the LMI structure** — the studio's default LMI solver
+//! ([`super::solve::LmiSolver::Ipm`]).
+//!
+//! **Why not the generic conic form.** A generic conic solver (clarabel) sees an LMI of
+//! dimension N as a PSD cone of N(N+1)/2 rows of a sparse matrix. Its KKT system carries the
+//! cone's scaling as a dense N(N+1)/2-square block, so one factorisation costs O(N⁶): for the
+//! observer LMI (17) with r = 32 (N = 64) that is a 2080-square dense block, about 3·10⁹
+//! flops per iteration. Here the linear system of each iteration is the m×m Schur complement
+//! (m = number of unknowns, 1057 at r = 32, 4·10⁸ flops for its Cholesky factor), and it is
+//! *formed from the terms of the LMI* — each `L X R` enters through products of small
+//! matrices (the Kronecker structure an LMI toolbox exploits), never through the
+//! N(N+1)/2-long columns.
+//!
+//! **Problem.** The margin program in the dual standard form of semidefinite programming,
+//!
+//! ```text
+//!   maximise  t = bᵀy     subject to   S_k = C_k − F_k(y) ⪰ 0   (PSD blocks k),
+//!                                      s_l = c_l − g_lᵀy ≥ 0    (linear rows l),
+//! ```
+//!
+//! with y = [unknowns of the matrix variables (`MatVarInfo::basis` order), scalars, t] and
+//! b = e_t; the blocks are the LMIs `−M_k(x) − tI ⪰ 0` and the bounds `P − tI ⪰ 0`,
+//! `I − P ⪰ 0` of every positive-definite variable; the rows are the scalar and entry bounds
+//! and `t ≤ 1` (exactly the program [`super::solve`] gives clarabel). Its dual (the
+//! primal) is `minimise Σ⟨C_k, X_k⟩ + cᵀx subject to 𝒜(X, x) = b, X_k ⪰ 0, x ≥ 0` with
+//! `𝒜(X, x)_i = Σ_k tr(F_{k,i} X_k) + Σ_l g_{l,i} x_l`. Both sides are strictly feasible
+//! (every variable is bounded and t is free below), so the optimal values agree and the
+//! central path exists; no infeasibility detection is needed.
+//!
+//! **Method.** Mehrotra's predictor–corrector on the HKM direction (Helmberg, Rendl,
+//! Vanderbei & Wolkowicz 1996; Kojima, Shindoh & Hara 1997; Monteiro 1997), as in SDPT3
+//! (Toh, Todd & Tütüncü 1999). Each iteration solves
+//!
+//! ```text
+//!   M Δy = r_p − 𝒜(σμ S⁻¹ − X − corr),   M_ij = Σ_k tr(F_{k,i} X_k F_{k,j} S_k⁻¹) + Σ_l g_{l,i} (x_l/s_l) g_{l,j},
+//!   ΔS = −F(Δy),   ΔX = sym(σμ S⁻¹ − X − X ΔS S⁻¹ − corr),
+//! ```
+//!
+//! with one Cholesky factor of M (faer's dense LLᵀ) for the predictor (σ = 0, corr = 0) and
+//! the corrector (σ = (μ_aff/μ)³, corr = ΔX_aff ΔS_aff S⁻¹).
+//!
+//! **The Schur complement from the terms.** Every term of block (i, j) of an LMI, `L X R`
+//! (or `L Xᵀ R`) with weight w (½ on the diagonal, whose blocks are symmetrised; 1 off it,
+//! where the transpose is placed too), contributes two *halves* `w·U B V` to `F(E)`, with
+//! `U = E_i L`, `V = R E_jᵀ` and its transpose `U = E_j Rᵀ`, `V = Lᵀ E_iᵀ`, `B = Eᵀ`. For the
+//! basis matrices `B = e_α e_βᵀ` and `B' = e_γ e_δᵀ` of two unknowns,
+//!
+//! ```text
+//!   tr(U B V · X · U' B' V' · Z) = P[β, γ] · Q[δ, α],    P = V X U',   Q = V' Z U,
+//! ```
+//!
+//! so each pair of halves costs two small products and one pass over the unknown pairs,
+//! instead of N² work per entry of M. Scalar variables (and t) have explicit coefficient
+//! matrices C_s: their columns are `𝒜(X C_s Z)`.
+//!
+//! **Start and feasibility.** The start is *dual feasible and centred*: the matrix
+//! variables at ½I (positive definite) or 0 (free), positive scalars at 1, free ones at 0, t
+//! one below the smallest slack, and X = S⁻¹ (so XS = I, μ = 1). S is recomputed from y as
+//! `C − F(y)` after every step, so the returned point satisfies every constraint with the
+//! slacks S ≻ 0 — the reported t is a margin *that point attains* — and only the primal
+//! residual r_p = b − 𝒜(X) is driven to zero.
+//!
+//! **Stopping.** Solved when ‖r_p‖∞ ≤ tol·max(1, ‖X‖_max) (the residual relative to the
+//! primal iterate, as clarabel measures its dual residual) and the gap ⟨X, S⟩ ≤
+//! tol·max(1, |t|) (tol = [`LmiSettings::solver_tol`], the same tolerance clarabel is given).
+//! The iteration and time limits give `max_iterations` / `max_time` (undecided, never
+//! infeasible). A residual that stops decreasing once the gap is met gives `almost_solved`
+//! (residual ≤ 10⁻⁶) or `insufficient_progress`; a Schur complement that is not positive
+//! definite gives `numerical_error`. On these three [`super::solve`] solves again with
+//! clarabel and keeps clarabel's answer when it is `solved`.
+
+use std::time::Instant;
+
+use faer::Par;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use nalgebra::{Cholesky, DMatrix, Dyn};
+
+use super::model::{LmiProblem, MatKind, ScalarKind, Term, Values};
+use super::solve::{LmiSettings, LmiSolver, LmiStatus, Solution};
+
+/// One unknown of a matrix variable: the entries (row, col) of its basis matrix that are 1
+/// (two for an off-diagonal entry of a symmetric variable).
+#[derive(Debug, Clone, Copy)]
+struct Unknown {
+    pos: [(usize, usize); 2],
+    len: usize,
+}
+
+impl Unknown {
+    fn positions(&self) -> &[(usize, usize)] {
+        &self.pos[..self.len]
+    }
+}
+
+/// A matrix variable's place in y and its unknowns.
+#[derive(Debug, Clone)]
+struct VarLayout {
+    off: usize,
+    rows: usize,
+    cols: usize,
+    symmetric: bool,
+    positive: bool,
+    unknowns: Vec<Unknown>,
+}
+
+/// `w · U B V` with `U` nonzero in rows `row_off..row_off + u.nrows()` (there equal to `u`,
+/// p columns) and `V` nonzero in columns `col_off..col_off + v.ncols()` (there `v`, q rows);
+/// `B` is the variable (p × q) or, when `transposed`, its transpose.
+#[derive(Debug, Clone)]
+struct Half {
+    var: usize,
+    row_off: usize,
+    u: DMatrix<f64>,
+    col_off: usize,
+    v: DMatrix<f64>,
+    transposed: bool,
+    w: f64,
+}
+
+/// `y_col · c` in `F(y)`.
+#[derive(Debug, Clone)]
+struct ScalarCoeff {
+    col: usize,
+    c: DMatrix<f64>,
+}
+
+/// One PSD block `S = C − F(y) ⪰ 0`.
+#[derive(Debug, Clone)]
+struct Block {
+    dim: usize,
+    c: DMatrix<f64>,
+    halves: Vec<Half>,
+    scalars: Vec<ScalarCoeff>,
+}
+
+/// One linear row `s = rhs − Σ coeff·y_col ≥ 0`.
+#[derive(Debug, Clone)]
+struct LpRow {
+    rhs: f64,
+    coeffs: Vec<(usize, f64)>,
+}
+
+/// The margin program of one (equilibrated) problem in the dual standard form above.
+#[derive(Debug, Clone)]
+pub(crate) struct MarginProgram {
+    m: usize,
+    t: usize,
+    scalar_off: usize,
+    vars: Vec<VarLayout>,
+    scalar_kinds: Vec<ScalarKind>,
+    blocks: Vec<Block>,
+    lp: Vec<LpRow>,
+}
+
+fn offsets(sizes: &[usize]) -> Vec<usize> {
+    let mut acc = 0;
+    sizes
+        .iter()
+        .map(|s| {
+            let o = acc;
+            acc += s;
+            o
+        })
+        .collect()
+}
+
+/// `m / s` with `s` = ± max |mᵢⱼ|, signed so that the first nonzero entry of the result is
+/// positive; `None` for a zero matrix.
+fn normalise(m: &DMatrix<f64>) -> Option<(DMatrix<f64>, f64)> {
+    let max = m.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let first = m.iter().copied().find(|v| *v != 0.0)?;
+    let s = if first < 0.0 { -max } else { max };
+    Some((m / s, s))
+}
+
+/// Whether two matrices agree to 10⁻¹³ in every entry (both normalised to max |·| = 1).
+fn close(a: &DMatrix<f64>, b: &DMatrix<f64>) -> bool {
+    a.shape() == b.shape() && a.iter().zip(b.iter()).all(|(x, y)| (x - y).abs() <= 1e-13)
+}
+
+/// Merge halves that differ only in their weight: each is normalised (`U`, `V` to max |·| = 1,
+/// the factors moved into w), so `(c·I) X A` and `I X (c·A)` are one half (a symmetric
+/// variable's `B` and `Bᵀ` are the same unknowns, so its halves are kept untransposed).
+/// Halves are merged when their normalised factors agree to 10⁻¹³, a change of the problem
+/// far below the solver's tolerance.
+fn merge_halves(halves: Vec<Half>) -> Vec<Half> {
+    let mut out: Vec<Half> = Vec::with_capacity(halves.len());
+    for mut h in halves {
+        let (Some((u, su)), Some((v, sv))) = (normalise(&h.u), normalise(&h.v)) else { continue };
+        h.u = u;
+        h.v = v;
+        h.w *= su * sv;
+        if let Some(g) = out.iter_mut().find(|g| {
+            g.var == h.var
+                && g.row_off == h.row_off
+                && g.col_off == h.col_off
+                && g.transposed == h.transposed
+                && close(&g.u, &h.u)
+                && close(&g.v, &h.v)
+        }) {
+            g.w += h.w;
+        } else {
+            out.push(h);
+        }
+    }
+    out.retain(|h| h.w != 0.0);
+    out
+}
+
+impl MarginProgram {
+    /// The margin program of `p` (validated by the caller) with the bounds of `settings`.
+    pub(crate) fn new(p: &LmiProblem, settings: &LmiSettings) -> Self {
+        let mut vars = Vec::with_capacity(p.mat_vars.len());
+        let mut off = 0;
+        for info in &p.mat_vars {
+            let symmetric = info.kind != MatKind::Full;
+            let unknowns = (0..info.n_unknowns())
+                .map(|k| {
+                    let (i, j) = info.unknown_position(k);
+                    if symmetric && i != j {
+                        Unknown { pos: [(i, j), (j, i)], len: 2 }
+                    } else {
+                        Unknown { pos: [(i, j), (i, j)], len: 1 }
+                    }
+                })
+                .collect();
+            vars.push(VarLayout {
+                off,
+                rows: info.rows,
+                cols: info.cols,
+                symmetric,
+                positive: info.kind == MatKind::SymmetricPositive,
+                unknowns,
+            });
+            off += info.n_unknowns();
+        }
+        let scalar_off = off;
+        let t = scalar_off + p.scalar_vars.len();
+        let m = t + 1;
+
+        let mut blocks = Vec::new();
+        for lmi in &p.lmis {
+            let dim = lmi.dim();
+            if dim == 0 {
+                continue;
+            }
+            let offs = offsets(&lmi.sizes);
+            let m0 = lmi.assemble(&mut |t| match t {
+                Term::Const(c) => Some(c.clone()),
+                _ => None,
+            });
+            let mut halves = Vec::new();
+            for (&(i, j), a) in &lmi.blocks {
+                if lmi.sizes[i] == 0 || lmi.sizes[j] == 0 {
+                    continue;
+                }
+                let w = if i == j { 0.5 } else { 1.0 };
+                for term in &a.terms {
+                    if let Term::Var { var, left, right, transposed } = term {
+                        let sym = vars[var.id].symmetric;
+                        halves.push(Half {
+                            var: var.id,
+                            row_off: offs[i],
+                            u: left.clone(),
+                            col_off: offs[j],
+                            v: right.clone(),
+                            transposed: *transposed && !sym,
+                            w,
+                        });
+                        halves.push(Half {
+                            var: var.id,
+                            row_off: offs[j],
+                            u: right.transpose(),
+                            col_off: offs[i],
+                            v: left.transpose(),
+                            transposed: !*transposed && !sym,
+                            w,
+                        });
+                    }
+                }
+            }
+            let mut scalars = Vec::new();
+            for sid in 0..p.scalar_vars.len() {
+                if !lmi.uses_scalar(sid) {
+                    continue;
+                }
+                let c = lmi.assemble(&mut |t| match t {
+                    Term::Scalar { var, coeff } if var.id == sid => Some(coeff.clone()),
+                    _ => None,
+                });
+                scalars.push(ScalarCoeff { col: scalar_off + sid, c });
+            }
+            scalars.push(ScalarCoeff { col: t, c: DMatrix::identity(dim, dim) });
+            blocks.push(Block { dim, c: -m0, halves: merge_halves(halves), scalars });
+        }
+
+        let mut lp = Vec::new();
+        for (vid, info) in p.mat_vars.iter().enumerate() {
+            let k = info.rows;
+            match info.kind {
+                MatKind::SymmetricPositive if k > 0 => {
+                    let half = |w| Half {
+                        var: vid,
+                        row_off: 0,
+                        u: DMatrix::identity(k, k),
+                        col_off: 0,
+                        v: DMatrix::identity(k, k),
+                        transposed: false,
+                        w,
+                    };
+                    // P − tI ⪰ 0: C = 0, F(y) = −P + tI.
+                    blocks.push(Block {
+                        dim: k,
+                        c: DMatrix::zeros(k, k),
+                        halves: vec![half(-1.0)],
+                        scalars: vec![ScalarCoeff { col: t, c: DMatrix::identity(k, k) }],
+                    });
+                    // I − P ⪰ 0.
+                    blocks.push(Block { dim: k, c: DMatrix::identity(k, k), halves: vec![half(1.0)], scalars: vec![] });
+                }
+                MatKind::SymmetricPositive => {}
+                MatKind::Symmetric | MatKind::Full => {
+                    for u in 0..info.n_unknowns() {
+                        let col = vars[vid].off + u;
+                        lp.push(LpRow { rhs: settings.free_bound, coeffs: vec![(col, 1.0)] });
+                        lp.push(LpRow { rhs: settings.free_bound, coeffs: vec![(col, -1.0)] });
+                    }
+                }
+            }
+        }
+        for (sid, info) in p.scalar_vars.iter().enumerate() {
+            let col = scalar_off + sid;
+            match info.kind {
+                ScalarKind::Positive => {
+                    // x − t ≥ 0 and x ≤ x̄.
+                    lp.push(LpRow { rhs: 0.0, coeffs: vec![(col, -1.0), (t, 1.0)] });
+                    lp.push(LpRow { rhs: settings.scalar_bound, coeffs: vec![(col, 1.0)] });
+                }
+                ScalarKind::Free => {
+                    lp.push(LpRow { rhs: settings.free_bound, coeffs: vec![(col, 1.0)] });
+                    lp.push(LpRow { rhs: settings.free_bound, coeffs: vec![(col, -1.0)] });
+                }
+            }
+        }
+        lp.push(LpRow { rhs: 1.0, coeffs: vec![(t, 1.0)] });
+        let scalar_kinds = p.scalar_vars.iter().map(|s| s.kind).collect();
+        Self { m, t, scalar_off, vars, scalar_kinds, blocks, lp }
+    }
+
+    /// Number of unknowns (the size of the Schur complement).
+    #[cfg(test)]
+    pub(crate) fn unknowns(&self) -> usize {
+        self.m
+    }
+
+    /// The matrix variables at y.
+    fn var_values(&self, y: &[f64]) -> Vec<DMatrix<f64>> {
+        self.vars
+            .iter()
+            .map(|v| {
+                let mut x = DMatrix::zeros(v.rows, v.cols);
+                for (k, un) in v.unknowns.iter().enumerate() {
+                    for &(a, b) in un.positions() {
+                        x[(a, b)] = y[v.off + k];
+                    }
+                }
+                x
+            })
+            .collect()
+    }
+
+    /// `F_k(y)` of block k, given the matrix variables at y.
+    fn apply_block(&self, b: &Block, xs: &[DMatrix<f64>], y: &[f64]) -> DMatrix<f64> {
+        let mut out = DMatrix::zeros(b.dim, b.dim);
+        for h in &b.halves {
+            let x = &xs[h.var];
+            let prod = if h.transposed { &h.u * x.transpose() * &h.v } else { &h.u * x * &h.v };
+            let mut view = out.view_mut((h.row_off, h.col_off), prod.shape());
+            view += prod * h.w;
+        }
+        for s in &b.scalars {
+            out += &s.c * y[s.col];
+        }
+        out
+    }
+
+    /// `g_lᵀ y` of row l.
+    fn apply_row(row: &LpRow, y: &[f64]) -> f64 {
+        row.coeffs.iter().map(|&(c, g)| g * y[c]).sum()
+    }
+
+    /// The slacks at y: `S_k = C_k − F_k(y)` and `s_l = c_l − g_lᵀy`.
+    fn slacks(&self, y: &[f64]) -> (Vec<DMatrix<f64>>, Vec<f64>) {
+        let xs = self.var_values(y);
+        let s = self.blocks.iter().map(|b| &b.c - self.apply_block(b, &xs, y)).collect();
+        let sl = self.lp.iter().map(|r| r.rhs - Self::apply_row(r, y)).collect();
+        (s, sl)
+    }
+
+    /// `F(Δy)` of every block and `g_lᵀΔy` of every row (the linear part only).
+    fn apply_linear(&self, dy: &[f64]) -> (Vec<DMatrix<f64>>, Vec<f64>) {
+        let xs = self.var_values(dy);
+        let f = self.blocks.iter().map(|b| self.apply_block(b, &xs, dy)).collect();
+        let fl = self.lp.iter().map(|r| Self::apply_row(r, dy)).collect();
+        (f, fl)
+    }
+
+    /// Add `tr(F_{k,i} G)` for every unknown i to `out` (G any square matrix of the block's
+    /// size; `tr(U B V G) = (V G U)[β, α]` for `B = e_α e_βᵀ`).
+    fn adjoint_block(&self, b: &Block, g: &DMatrix<f64>, out: &mut [f64]) {
+        for h in &b.halves {
+            let gblk = g.view((h.col_off, h.row_off), (h.v.ncols(), h.u.nrows()));
+            let w = &h.v * gblk * &h.u;
+            let var = &self.vars[h.var];
+            for (k, un) in var.unknowns.iter().enumerate() {
+                let mut acc = 0.0;
+                for &(a, bb) in un.positions() {
+                    acc += if h.transposed { w[(a, bb)] } else { w[(bb, a)] };
+                }
+                out[var.off + k] += h.w * acc;
+            }
+        }
+        for s in &b.scalars {
+            out[s.col] += s.c.iter().zip(g.transpose().iter()).map(|(c, g)| c * g).sum::<f64>();
+        }
+    }
+
+    /// `𝒜(G, gl)`: the adjoint over every block and row.
+    fn adjoint(&self, g: &[DMatrix<f64>], gl: &[f64]) -> Vec<f64> {
+        let mut out = vec![0.0; self.m];
+        for (b, gk) in self.blocks.iter().zip(g) {
+            self.adjoint_block(b, gk, &mut out);
+        }
+        for (row, &x) in self.lp.iter().zip(gl) {
+            for &(c, gv) in &row.coeffs {
+                out[c] += gv * x;
+            }
+        }
+        out
+    }
+
+    /// The Schur complement `M_ij = Σ_k tr(F_{k,i} X_k F_{k,j} Z_k) + Σ_l g_{l,i} d_l g_{l,j}`
+    /// (column-major, m × m).
+    fn schur(&self, x: &[DMatrix<f64>], z: &[DMatrix<f64>], d: &[f64]) -> DMatrix<f64> {
+        let m = self.m;
+        let mut mm = DMatrix::<f64>::zeros(m, m);
+        // Pairs of halves, stacked per (variable, variable, transposition) over every block.
+        let mut stacks: Vec<PairStack> = Vec::new();
+        for ((b, xk), zk) in self.blocks.iter().zip(x).zip(z) {
+            let xu: Vec<DMatrix<f64>> = b.halves.iter().map(|h| xk.columns(h.row_off, h.u.nrows()) * &h.u).collect();
+            let zu: Vec<DMatrix<f64>> = b.halves.iter().map(|h| zk.columns(h.row_off, h.u.nrows()) * &h.u).collect();
+            for (hi, h) in b.halves.iter().enumerate() {
+                for (gi, g) in b.halves.iter().enumerate() {
+                    // The blocks of M above the diagonal (variable h ≤ g); mirrored below.
+                    if h.var > g.var {
+                        continue;
+                    }
+                    // P = V_h X U_g (q_h × p_g), Q = V_g Z U_h (q_g × p_h).
+                    let pm = &h.v * xu[gi].rows(h.col_off, h.v.ncols()) * (h.w * g.w);
+                    let qm = &g.v * zu[hi].rows(g.col_off, g.v.ncols());
+                    let key = (h.var, h.transposed, g.var, g.transposed);
+                    let st = match stacks.iter().position(|s| s.key == key) {
+                        Some(i) => &mut stacks[i],
+                        None => {
+                            stacks.push(PairStack {
+                                key,
+                                q_h: pm.nrows(),
+                                q_g: qm.nrows(),
+                                p_rows: pm.len(),
+                                q_rows: qm.len(),
+                                p: Vec::new(),
+                                q: Vec::new(),
+                            });
+                            let last = stacks.len() - 1;
+                            &mut stacks[last]
+                        }
+                    };
+                    st.p.extend_from_slice(pm.as_slice());
+                    st.q.extend_from_slice(qm.as_slice());
+                }
+            }
+        }
+        // T = Σ_pairs vec(P) vec(Q)ᵀ in one product per stack, then read into M.
+        for st in stacks {
+            let k = st.p.len() / st.p_rows.max(1);
+            let pm = DMatrix::from_vec(st.p_rows, k, st.p);
+            let qm = DMatrix::from_vec(st.q_rows, k, st.q);
+            let t = pm * qm.transpose();
+            let (vh, th, vg, tg) = st.key;
+            gather_pair(&mut mm, m, &self.vars[vh], th, &self.vars[vg], tg, &t, st.q_h, st.q_g);
+        }
+        for ((b, xk), zk) in self.blocks.iter().zip(x).zip(z) {
+            // Scalar columns: M[:, s] = 𝒜_k(X C_s Z).
+            for s in &b.scalars {
+                let y = xk * &s.c * zk;
+                let mut col = vec![0.0; m];
+                self.adjoint_block(b, &y, &mut col);
+                for (i, v) in col.iter().enumerate() {
+                    if *v == 0.0 {
+                        continue;
+                    }
+                    mm[(i, s.col)] += v;
+                    if i < self.scalar_off {
+                        mm[(s.col, i)] += v;
+                    }
+                }
+            }
+        }
+        // Mirror the matrix-variable blocks computed above the diagonal (v < v').
+        for (a, va) in self.vars.iter().enumerate() {
+            for vb in &self.vars[a + 1..] {
+                for i in 0..va.unknowns.len() {
+                    for j in 0..vb.unknowns.len() {
+                        let v = mm[(va.off + i, vb.off + j)];
+                        mm[(vb.off + j, va.off + i)] = v;
+                    }
+                }
+            }
+        }
+        for (row, &dl) in self.lp.iter().zip(d) {
+            for &(ci, gi) in &row.coeffs {
+                for &(cj, gj) in &row.coeffs {
+                    mm[(ci, cj)] += dl * gi * gj;
+                }
+            }
+        }
+        mm
+    }
+}
+
+/// The pairs of halves of one (variable h, transposed, variable g, transposed) combination:
+/// `vec(w_h w_g P)` and `vec(Q)` of every pair, column after column.
+struct PairStack {
+    key: (usize, bool, usize, bool),
+    q_h: usize,
+    q_g: usize,
+    p_rows: usize,
+    q_rows: usize,
+    p: Vec<f64>,
+    q: Vec<f64>,
+}
+
+/// Add `Σ T[β + γ q_h, δ + α q_g]` over the basis entries (α,β) of every unknown i of `vh` and
+/// (γ,δ) of every unknown j of `vg` to `M[vh.off + i, vg.off + j]` (column-major, leading
+/// dimension `ld`), where `T = Σ_pairs vec(P) vec(Q)ᵀ`, i.e. `T[(β,γ),(δ,α)] = Σ P[β,γ] Q[δ,α]`.
+/// A transposed half reads its unknowns' entries swapped.
+#[allow(clippy::too_many_arguments)]
+fn gather_pair(
+    mm: &mut DMatrix<f64>,
+    ld: usize,
+    vh: &VarLayout,
+    th: bool,
+    vg: &VarLayout,
+    tg: bool,
+    t: &DMatrix<f64>,
+    q_h: usize,
+    q_g: usize,
+) {
+    let tr = t.nrows();
+    let ts = t.as_slice();
+    let out = mm.as_mut_slice();
+    for (j, ug) in vg.unknowns.iter().enumerate() {
+        let col = (vg.off + j) * ld + vh.off;
+        for (i, uh) in vh.unknowns.iter().enumerate() {
+            let mut acc = 0.0;
+            for &(a0, b0) in uh.positions() {
+                let (alpha, beta) = if th { (b0, a0) } else { (a0, b0) };
+                for &(c0, d0) in ug.positions() {
+                    let (gamma, delta) = if tg { (d0, c0) } else { (c0, d0) };
+                    acc += ts[(delta + alpha * q_g) * tr + beta + gamma * q_h];
+                }
+            }
+            out[col + i] += acc;
+        }
+    }
+}
+
+/// A dense Cholesky factor (faer's LLᵀ, sequential) of a symmetric positive definite matrix.
+struct DenseCholesky {
+    l: DMatrix<f64>,
+}
+
+impl DenseCholesky {
+    /// Factor `a` (its lower triangle); `None` if it is not numerically positive definite.
+    fn new(mut a: DMatrix<f64>) -> Option<Self> {
+        let n = a.nrows();
+        let req = llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default());
+        let mut buf = MemBuffer::new(req);
+        let stack = MemStack::new(&mut buf);
+        let view = faer::MatMut::from_column_major_slice_mut(a.as_mut_slice(), n, n);
+        llt::factor::cholesky_in_place(view, Default::default(), Par::Seq, stack, Default::default()).ok()?;
+        Some(Self { l: a })
+    }
+
+    /// Solve `A x = rhs` in place.
+    fn solve(&self, rhs: &mut [f64]) {
+        let n = self.l.nrows();
+        let l = faer::MatRef::from_column_major_slice(self.l.as_slice(), n, n);
+        let r = faer::MatMut::from_column_major_slice_mut(rhs, n, 1);
+        let mut buf = MemBuffer::new(llt::solve::solve_in_place_scratch::<f64>(n, 1, Par::Seq));
+        llt::solve::solve_in_place(l, r, Par::Seq, MemStack::new(&mut buf));
+    }
+}
+
+/// `½(A + Aᵀ)`.
+fn sym(a: &DMatrix<f64>) -> DMatrix<f64> {
+    (a + a.transpose()) * 0.5
+}
+
+/// Largest α with `X + α ΔX ⪰ 0` (∞ if every α is), given the Cholesky factor of X — or
+/// ∞ at once when `X + reach·ΔX` is positive definite (one Cholesky attempt instead of an
+/// eigenvalue problem), where the caller takes no step beyond `reach` anyway.
+fn max_step_psd(x: &DMatrix<f64>, chol: &Cholesky<f64, Dyn>, dx: &DMatrix<f64>, reach: f64) -> f64 {
+    if Cholesky::new(x + dx * reach).is_some() {
+        return f64::INFINITY;
+    }
+    let l = chol.l();
+    let Some(t1) = l.solve_lower_triangular(dx) else { return 0.0 };
+    let Some(t2) = l.solve_lower_triangular(&t1.transpose()) else { return 0.0 };
+    let lmin = sym(&t2).symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min);
+    if !lmin.is_finite() {
+        0.0
+    } else if lmin < 0.0 {
+        -1.0 / lmin
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Largest α with `x + α Δx ≥ 0`.
+fn max_step_lp(x: &[f64], dx: &[f64]) -> f64 {
+    x.iter().zip(dx).filter(|(_, d)| **d < 0.0).map(|(x, d)| -x / d).fold(f64::INFINITY, f64::min)
+}
+
+/// `Σ tr(X_k S_k) + Σ x_l s_l`.
+fn inner(x: &[DMatrix<f64>], s: &[DMatrix<f64>], xl: &[f64], sl: &[f64]) -> f64 {
+    x.iter().zip(s).map(|(a, b)| a.dot(b)).sum::<f64>() + xl.iter().zip(sl).map(|(a, b)| a * b).sum::<f64>()
+}
+
+/// The primal and dual slack factors of one iterate.
+struct Factors {
+    /// Cholesky factors of S_k.
+    s_chol: Vec<Cholesky<f64, Dyn>>,
+    /// S_k⁻¹.
+    z: Vec<DMatrix<f64>>,
+}
+
+fn factor_slacks(s: &[DMatrix<f64>]) -> Option<Factors> {
+    let mut s_chol = Vec::with_capacity(s.len());
+    let mut z = Vec::with_capacity(s.len());
+    for sk in s {
+        let c = Cholesky::new(sk.clone())?;
+        z.push(sym(&c.inverse()));
+        s_chol.push(c);
+    }
+    Some(Factors { s_chol, z })
+}
+
+/// Primal residual (‖·‖∞) below which a direction is refined against the operator.
+const REFINE_BELOW: f64 = 1e-6;
+
+/// One search direction: ΔX, Δx, Δy, ΔS, Δs.
+struct Direction {
+    dx: Vec<DMatrix<f64>>,
+    dxl: Vec<f64>,
+    dy: Vec<f64>,
+    ds: Vec<DMatrix<f64>>,
+    dsl: Vec<f64>,
+}
+
+impl MarginProgram {
+    /// The HKM direction for target σμ and second-order correction `corr` (of the predictor).
+    #[allow(clippy::too_many_arguments)]
+    fn direction(
+        &self,
+        chol: &DenseCholesky,
+        rp: &[f64],
+        x: &[DMatrix<f64>],
+        xl: &[f64],
+        sl: &[f64],
+        f: &Factors,
+        sigma_mu: f64,
+        corr: Option<&Direction>,
+    ) -> Direction {
+        // R = σμ Z − X − corr, corr = ΔX_a ΔS_a Z (blocks), Δx_a Δs_a / s (rows).
+        let r: Vec<DMatrix<f64>> = (0..self.blocks.len())
+            .map(|k| {
+                let mut rk = &f.z[k] * sigma_mu - &x[k];
+                if let Some(c) = corr {
+                    rk -= &c.dx[k] * &c.ds[k] * &f.z[k];
+                }
+                rk
+            })
+            .collect();
+        let rl: Vec<f64> = (0..self.lp.len())
+            .map(|l| {
+                let mut v = sigma_mu / sl[l] - xl[l];
+                if let Some(c) = corr {
+                    v -= c.dxl[l] * c.dsl[l] / sl[l];
+                }
+                v
+            })
+            .collect();
+        let ar = self.adjoint(&r, &rl);
+        let mut dy: Vec<f64> = rp.iter().zip(&ar).map(|(a, b)| a - b).collect();
+        chol.solve(&mut dy);
+        // ΔS, ΔX of a Δy; then iterative refinement against the operator itself (not M):
+        // the defect r_p − 𝒜(ΔX) is what the step leaves of the primal residual, and near the
+        // optimum M is ill-conditioned enough for one solve to leave it above the tolerance.
+        let finish = |dy: &[f64]| {
+            let (fdy, fdyl) = self.apply_linear(dy);
+            let ds: Vec<DMatrix<f64>> = fdy.into_iter().map(|m| -m).collect();
+            let dsl: Vec<f64> = fdyl.into_iter().map(|v| -v).collect();
+            let dxt: Vec<DMatrix<f64>> = (0..self.blocks.len()).map(|k| &r[k] - &x[k] * &ds[k] * &f.z[k]).collect();
+            let dxl: Vec<f64> = (0..self.lp.len()).map(|l| rl[l] - xl[l] * dsl[l] / sl[l]).collect();
+            (ds, dsl, dxt, dxl)
+        };
+        let defect = |d: &(Vec<DMatrix<f64>>, Vec<f64>, Vec<DMatrix<f64>>, Vec<f64>)| -> Vec<f64> {
+            let a = self.adjoint(&d.2, &d.3);
+            rp.iter().zip(&a).map(|(r, a)| r - a).collect()
+        };
+        let norm = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        let mut cur = finish(&dy);
+        // Refined only where it matters: once the residual is small, rounding in the solve
+        // is of its order (early on the defect is 10⁻¹² of a residual of order 1).
+        if norm(rp) > REFINE_BELOW {
+            let (ds, dsl, dxt, dxl) = cur;
+            let dx = dxt.iter().map(sym).collect();
+            return Direction { dx, dxl, dy, ds, dsl };
+        }
+        let mut cur_defect = defect(&cur);
+        for _ in 0..3 {
+            let before = norm(&cur_defect);
+            if before <= 1e-3 * norm(rp).max(1e-300) || before == 0.0 {
+                break;
+            }
+            let mut delta = cur_defect.clone();
+            chol.solve(&mut delta);
+            let trial: Vec<f64> = dy.iter().zip(&delta).map(|(a, b)| a + b).collect();
+            let next = finish(&trial);
+            let next_defect = defect(&next);
+            if norm(&next_defect) >= before {
+                break;
+            }
+            dy = trial;
+            cur = next;
+            cur_defect = next_defect;
+        }
+        let (ds, dsl, dxt, dxl) = cur;
+        let dx = dxt.iter().map(sym).collect();
+        Direction { dx, dxl, dy, ds, dsl }
+    }
+
+    /// The largest primal and dual steps of a direction, exact below `reach` (∞ may stand
+    /// for any step of at least `reach`).
+    #[allow(clippy::too_many_arguments)]
+    fn max_steps(
+        &self,
+        x: &[DMatrix<f64>],
+        x_chol: &[Cholesky<f64, Dyn>],
+        s: &[DMatrix<f64>],
+        xl: &[f64],
+        sl: &[f64],
+        f: &Factors,
+        d: &Direction,
+        reach: f64,
+    ) -> (f64, f64) {
+        let mut ap = max_step_lp(xl, &d.dxl);
+        let mut ad = max_step_lp(sl, &d.dsl);
+        for k in 0..self.blocks.len() {
+            ap = ap.min(max_step_psd(&x[k], &x_chol[k], &d.dx[k], reach));
+            ad = ad.min(max_step_psd(&s[k], &f.s_chol[k], &d.ds[k], reach));
+        }
+        (ap, ad)
+    }
+
+    /// The start of the module doc without t: positive-definite variables at ½I (strictly
+    /// between tI and I), free ones at 0, positive scalars at 1, free ones at 0.
+    fn start(&self) -> Vec<f64> {
+        let mut y = vec![0.0; self.m];
+        for v in &self.vars {
+            if v.positive {
+                for (k, un) in v.unknowns.iter().enumerate() {
+                    if un.len == 1 && un.pos[0].0 == un.pos[0].1 {
+                        y[v.off + k] = 0.5;
+                    }
+                }
+            }
+        }
+        for (sid, kind) in self.scalar_kinds.iter().enumerate() {
+            if *kind == ScalarKind::Positive {
+                y[self.scalar_off + sid] = 1.0;
+            }
+        }
+        y
+    }
+}
+
+/// Solve the margin program of `p` (validated and equilibrated by the caller). Every outcome
+/// is data: a [`Solution`] whose status says how the iteration ended.
+pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> Solution {
+    let started = Instant::now();
+    let prog = MarginProgram::new(p, settings);
+    let mut y = prog.start();
+    let (s0, sl0) = prog.slacks(&y);
+    // t one below the smallest slack of the constraints t enters (with coefficient 1).
+    let mut smallest = 0.0f64;
+    for (b, sk) in prog.blocks.iter().zip(&s0) {
+        if b.scalars.iter().any(|s| s.col == prog.t) {
+            smallest = smallest.min(sk.symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min));
+        }
+    }
+    for (row, &s) in prog.lp.iter().zip(&sl0) {
+        if row.coeffs.iter().any(|&(c, g)| c == prog.t && g > 0.0) {
+            smallest = smallest.min(s);
+        }
+    }
+    if !smallest.is_finite() {
+        return Solution::failed(p, LmiStatus::NumericalError, "interior-point start: non-finite slack".into());
+    }
+    y[prog.t] = smallest - 1.0;
+    let (mut s, mut sl) = prog.slacks(&y);
+    let Some(mut fac) = factor_slacks(&s) else {
+        return Solution::failed(
+            p,
+            LmiStatus::NumericalError,
+            "interior-point start: a slack is not positive definite".into(),
+        );
+    };
+    let mut x: Vec<DMatrix<f64>> = fac.z.clone();
+    let mut xl: Vec<f64> = sl.iter().map(|v| 1.0 / v).collect();
+    let nu = (prog.blocks.iter().map(|b| b.dim).sum::<usize>() + prog.lp.len()) as f64;
+    let tol = settings.solver_tol;
+    let mut b = vec![0.0; prog.m];
+    b[prog.t] = 1.0;
+
+    let mut status = LmiStatus::MaxIterations;
+    let mut iterations = 0u32;
+    let mut stalls = 0;
+    let (mut best_pinf, mut since_best) = (f64::INFINITY, 0);
+    let mut gamma = 0.9;
+    let mut note = None;
+    for _ in 0..=settings.max_iter {
+        let ax = prog.adjoint(&x, &xl);
+        let rp: Vec<f64> = b.iter().zip(&ax).map(|(b, a)| b - a).collect();
+        let pinf = rp.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+        let gap = inner(&x, &s, &xl, &sl);
+        let t = y[prog.t];
+        if !(pinf.is_finite() && gap.is_finite()) {
+            status = LmiStatus::NumericalError;
+            note = Some("interior-point iterate is not finite".to_string());
+            break;
+        }
+        // The primal residual relative to the primal iterate's size (as clarabel measures
+        // its dual residual against ‖z‖): rounding in 𝒜(X) is of that order.
+        let xnorm = x.iter().flat_map(|m| m.iter()).chain(&xl).fold(1.0f64, |a, v| a.max(v.abs()));
+        let pinf_rel = pinf / xnorm;
+        let gap_ok = gap <= tol * t.abs().max(1.0);
+        if pinf_rel <= tol && gap_ok {
+            status = LmiStatus::Solved;
+            break;
+        }
+        // The end game stalls when the Schur complement is too ill-conditioned for the
+        // residual to fall further: stop after five iterations without halving it.
+        if pinf_rel < best_pinf * 0.5 {
+            best_pinf = pinf_rel;
+            since_best = 0;
+        } else {
+            since_best += 1;
+        }
+        if gap_ok && since_best >= 5 {
+            status = if pinf_rel <= 1e-6 { LmiStatus::AlmostSolved } else { LmiStatus::InsufficientProgress };
+            note = Some(format!(
+                "interior-point iteration {iterations}: the primal residual {pinf_rel:.1e} stopped decreasing at gap {gap:.1e}"
+            ));
+            break;
+        }
+        if iterations >= settings.max_iter {
+            status = LmiStatus::MaxIterations;
+            break;
+        }
+        if started.elapsed().as_secs_f64() > settings.time_limit_secs {
+            status = LmiStatus::MaxTime;
+            break;
+        }
+        iterations += 1;
+        let mu = gap / nu;
+        let d: Vec<f64> = xl.iter().zip(&sl).map(|(x, s)| x / s).collect();
+        let mm = prog.schur(&x, &fac.z, &d);
+        let chol = match DenseCholesky::new(mm.clone()) {
+            Some(c) => c,
+            None => {
+                // A tiny diagonal shift for a Schur complement that rounding left semidefinite.
+                let shift = 1e-13 * mm.diagonal().iter().fold(0.0f64, |a, v| a.max(v.abs())).max(1e-300);
+                let mut reg = mm;
+                for i in 0..prog.m {
+                    reg[(i, i)] += shift;
+                }
+                match DenseCholesky::new(reg) {
+                    Some(c) => c,
+                    None => {
+                        status = LmiStatus::NumericalError;
+                        note = Some(format!(
+                            "interior-point iteration {iterations}: Schur complement not positive definite"
+                        ));
+                        break;
+                    }
+                }
+            }
+        };
+        let Some(x_chol) = x.iter().map(|xk| Cholesky::new(xk.clone())).collect::<Option<Vec<_>>>() else {
+            status = LmiStatus::NumericalError;
+            note = Some(format!("interior-point iteration {iterations}: X lost definiteness"));
+            break;
+        };
+        let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None);
+        let (ap, ad) = prog.max_steps(&x, &x_chol, &s, &xl, &sl, &fac, &pred, 1.0);
+        let (ap, ad) = (ap.min(1.0), ad.min(1.0));
+        let xa: Vec<DMatrix<f64>> = x.iter().zip(&pred.dx).map(|(x, d)| x + d * ap).collect();
+        let sa: Vec<DMatrix<f64>> = s.iter().zip(&pred.ds).map(|(s, d)| s + d * ad).collect();
+        let xla: Vec<f64> = xl.iter().zip(&pred.dxl).map(|(x, d)| x + ap * d).collect();
+        let sla: Vec<f64> = sl.iter().zip(&pred.dsl).map(|(s, d)| s + ad * d).collect();
+        let mu_aff = inner(&xa, &sa, &xla, &sla) / nu;
+        let sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
+        let dir = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, sigma * mu, Some(&pred));
+        let (ap_max, ad_max) = prog.max_steps(&x, &x_chol, &s, &xl, &sl, &fac, &dir, 1.0 / gamma);
+        let ap = (gamma * ap_max).min(1.0);
+        let mut ad = (gamma * ad_max).min(1.0);
+        if !(ap.is_finite() && ad.is_finite()) {
+            status = LmiStatus::NumericalError;
+            note = Some(format!("interior-point iteration {iterations}: step length not finite"));
+            break;
+        }
+        for (xk, d) in x.iter_mut().zip(&dir.dx) {
+            *xk += d * ap;
+        }
+        for (v, d) in xl.iter_mut().zip(&dir.dxl) {
+            *v += ap * d;
+        }
+        // Dual step: S recomputed from y (exactly feasible); shorten on a rounding failure.
+        let mut accepted = None;
+        for _ in 0..30 {
+            let yn: Vec<f64> = y.iter().zip(&dir.dy).map(|(y, d)| y + ad * d).collect();
+            let (sn, sln) = prog.slacks(&yn);
+            if sln.iter().all(|v| *v > 0.0) {
+                if let Some(fn_) = factor_slacks(&sn) {
+                    accepted = Some((yn, sn, sln, fn_));
+                    break;
+                }
+            }
+            ad *= 0.5;
+        }
+        let Some((yn, sn, sln, fn_)) = accepted else {
+            status = LmiStatus::NumericalError;
+            note = Some(format!("interior-point iteration {iterations}: no dual step keeps the slacks positive"));
+            break;
+        };
+        y = yn;
+        s = sn;
+        sl = sln;
+        fac = fn_;
+        if ap.max(ad) < 1e-8 {
+            stalls += 1;
+            if stalls >= 3 {
+                status = LmiStatus::InsufficientProgress;
+                note = Some(format!("interior-point iteration {iterations}: steps below 1e-8 three times"));
+                break;
+            }
+        } else {
+            stalls = 0;
+        }
+        tracing::trace!(iterations, pinf, gap, t, ap, ad, sigma, m = prog.m, "interior-point iteration");
+        gamma = 0.9 + 0.09 * ap.min(ad);
+    }
+
+    let mut values = Values::zeros(p);
+    let xs = prog.var_values(&y);
+    for (vid, m) in xs.into_iter().enumerate() {
+        values.mats[vid] = m;
+    }
+    for sid in 0..p.scalar_vars.len() {
+        values.scalars[sid] = y[prog.scalar_off + sid];
+    }
+    Solution {
+        status,
+        margin: y[prog.t],
+        values,
+        iterations,
+        solve_ms: started.elapsed().as_secs_f64() * 1e3,
+        data_scale: p.typical_scale(),
+        scaled_max_eig: f64::NAN,
+        notes: note.into_iter().collect(),
+        solver: LmiSolver::Ipm,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lmi::model::{Affine, BlockLmi};
+    use crate::lmi::solve::KktSolver;
+    use nalgebra::dmatrix;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random(rng: &mut ChaCha8Rng, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0))
+    }
+
+    fn random_pd(rng: &mut ChaCha8Rng, n: usize) -> DMatrix<f64> {
+        let g = random(rng, n, n);
+        &g * g.transpose() + DMatrix::identity(n, n)
+    }
+
+    /// Every kind of term: a positive-definite, a free symmetric and a full (3×2) variable —
+    /// the full one also transposed —, a positive and a free scalar, off-diagonal blocks,
+    /// constants, and a second LMI.
+    fn mixed_problem(rng: &mut ChaCha8Rng) -> LmiProblem {
+        let mut p = LmiProblem::new();
+        let a = random(rng, 3, 3);
+        let pv = p.sym_pd("P", 3);
+        let q = p.sym_free("Q", 2);
+        let s = p.full("S", 3, 2);
+        let x = p.scalar_pos("x");
+        let f = p.scalar_free("f");
+        let mut l = BlockLmi::new("main", vec![3, 2, 3]);
+        l.add(0, 0, Affine::x_a(pv, &a).he() + Affine::scalar_eye(x, 3).scale(-1.0));
+        l.add(1, 0, Affine::lxtr(&random(rng, 2, 2), s, &random(rng, 3, 3)));
+        l.add(
+            1,
+            1,
+            Affine::lxr(&random(rng, 2, 2), q, &random(rng, 2, 2)).he() + Affine::constant(&DMatrix::identity(2, 2)),
+        );
+        l.add(2, 0, Affine::lxr(&random(rng, 3, 3), s, &random(rng, 2, 3)) + Affine::constant(&random(rng, 3, 3)));
+        l.add(
+            2,
+            2,
+            Affine::var(pv).scale(-1.0)
+                + Affine::scalar(f, &{
+                    let c = random(rng, 3, 3);
+                    &c + c.transpose()
+                }),
+        );
+        p.add_lmi(l);
+        let mut l2 = BlockLmi::new("second", vec![2]);
+        l2.add(0, 0, Affine::var(q) + Affine::scalar_eye(x, 2).scale(-2.0));
+        p.add_lmi(l2);
+        p
+    }
+
+    fn unit(m: usize, i: usize) -> Vec<f64> {
+        let mut e = vec![0.0; m];
+        e[i] = 1.0;
+        e
+    }
+
+    /// F(e_i) of every LMI block equals the model's own assembly (`BlockLmi::eval`, the
+    /// path of the independent check) at the basis value of unknown i, minus the constant.
+    #[test]
+    fn the_halves_assemble_the_model() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let p = mixed_problem(&mut rng);
+        let prog = MarginProgram::new(&p, &LmiSettings::default());
+        let zero = Values::zeros(&p);
+        for i in 0..prog.unknowns() {
+            let (f, _) = prog.apply_linear(&unit(prog.m, i));
+            let mut v = Values::zeros(&p);
+            let mut t_coeff = 0.0;
+            if i == prog.t {
+                t_coeff = 1.0;
+            } else if i >= prog.scalar_off {
+                v.scalars[i - prog.scalar_off] = 1.0;
+            } else {
+                let vid = prog.vars.iter().rposition(|l| l.off <= i && i < l.off + l.unknowns.len()).unwrap();
+                v.mats[vid] = p.mat_vars[vid].basis(i - prog.vars[vid].off);
+            }
+            for (k, lmi) in p.lmis.iter().enumerate() {
+                let n = lmi.dim();
+                let expected = lmi.eval(&v) - lmi.eval(&zero) + DMatrix::identity(n, n) * t_coeff;
+                assert!((&f[k] - &expected).norm() < 1e-12, "unknown {i}, LMI {k}: {}", f[k]);
+            }
+        }
+    }
+
+    /// 𝒜 is the adjoint of F: yᵀ𝒜(G, g) = Σ tr(F_k(y) G_k) + Σ g_l (g_lᵀy) for random y
+    /// and non-symmetric G.
+    #[test]
+    fn the_adjoint_is_the_transpose_of_f() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let p = mixed_problem(&mut rng);
+        let prog = MarginProgram::new(&p, &LmiSettings::default());
+        let y: Vec<f64> = (0..prog.m).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let g: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random(&mut rng, b.dim, b.dim)).collect();
+        let gl: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(-1.0..1.0)).collect();
+        let (f, fl) = prog.apply_linear(&y);
+        let lhs: f64 = prog.adjoint(&g, &gl).iter().zip(&y).map(|(a, b)| a * b).sum();
+        let rhs: f64 = f.iter().zip(&g).map(|(fk, gk)| (fk * gk).trace()).sum::<f64>()
+            + fl.iter().zip(&gl).map(|(a, b)| a * b).sum::<f64>();
+        assert!((lhs - rhs).abs() < 1e-10 * rhs.abs().max(1.0), "{lhs} vs {rhs}");
+    }
+
+    /// The Schur complement formed from the terms equals its definition
+    /// M_ij = Σ_k tr(F_{k,i} X_k F_{k,j} Z_k) + Σ_l g_li d_l g_lj with every F_{k,i} assembled
+    /// densely, at random positive-definite X_k, Z_k and positive d.
+    #[test]
+    fn the_schur_complement_equals_its_definition() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let p = mixed_problem(&mut rng);
+        let prog = MarginProgram::new(&p, &LmiSettings::default());
+        let x: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
+        let z: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
+        let d: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(0.1..2.0)).collect();
+        let fs: Vec<(Vec<DMatrix<f64>>, Vec<f64>)> = (0..prog.m).map(|i| prog.apply_linear(&unit(prog.m, i))).collect();
+        let mm = prog.schur(&x, &z, &d);
+        for i in 0..prog.m {
+            for j in 0..prog.m {
+                let mut e: f64 =
+                    (0..prog.blocks.len()).map(|k| (&fs[i].0[k] * &x[k] * &fs[j].0[k] * &z[k]).trace()).sum();
+                e += (0..prog.lp.len()).map(|l| fs[i].1[l] * d[l] * fs[j].1[l]).sum::<f64>();
+                assert!((mm[(i, j)] - e).abs() < 1e-10 * e.abs().max(1.0), "M[{i},{j}] = {} vs {e}", mm[(i, j)]);
+            }
+        }
+    }
+
+    fn lyapunov(a: DMatrix<f64>) -> LmiProblem {
+        let mut p = LmiProblem::new();
+        let x = p.sym_pd("P", a.nrows());
+        let mut l = BlockLmi::new("lyap", vec![a.nrows()]);
+        l.add(0, 0, Affine::x_a(x, &a).he());
+        p.add_lmi(l);
+        p
+    }
+
+    /// AᵀP + PA ≺ 0 with A = diag(−1, −2), P ⪯ I: t* = min(λmin(P), λmin(−AᵀP − PA), 1) is 1,
+    /// at P = I (where −AᵀP − PA = diag(2, 4)); and an unstable A has t* = 0.
+    #[test]
+    fn lyapunov_margins_are_exact() {
+        let s = solve_margin_program(&lyapunov(dmatrix![-1.0, 0.0; 0.0, -2.0]), &LmiSettings::default());
+        assert_eq!(s.status, LmiStatus::Solved, "{:?}", s.notes);
+        assert!((s.margin - 1.0).abs() < 1e-7, "t* = {}", s.margin);
+        assert!((s.values.mats[0].clone() - DMatrix::identity(2, 2)).norm() < 1e-4);
+        let u = solve_margin_program(&lyapunov(dmatrix![0.5, 1.0; 0.0, -1.0]), &LmiSettings::default());
+        assert_eq!(u.status, LmiStatus::Solved, "{:?}", u.notes);
+        assert!(u.margin.abs() < 1e-7, "t* = {}", u.margin);
+    }
+
+    /// The solve stops at its iteration limit as `max_iterations` (undecided), with a point
+    /// that still satisfies every constraint (the start is dual feasible and stays so).
+    #[test]
+    fn an_iteration_limit_is_undecided_and_the_point_feasible() {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let p = mixed_problem(&mut rng);
+        let s = solve_margin_program(&p, &LmiSettings::builder().max_iter(2).build());
+        assert_eq!(s.status, LmiStatus::MaxIterations);
+        assert_eq!(s.iterations, 2);
+        let prog = MarginProgram::new(&p, &LmiSettings::default());
+        let mut y = vec![0.0; prog.m];
+        for (v, m) in prog.vars.iter().zip(&s.values.mats) {
+            for (k, un) in v.unknowns.iter().enumerate() {
+                y[v.off + k] = m[un.pos[0]];
+            }
+        }
+        y[prog.scalar_off..prog.t].copy_from_slice(&s.values.scalars);
+        y[prog.t] = s.margin;
+        let (sk, sl) = prog.slacks(&y);
+        assert!(sl.iter().all(|v| *v > 0.0), "{sl:?}");
+        for m in sk {
+            assert!(m.symmetric_eigenvalues().min() > 0.0, "{m}");
+        }
+    }
+
+    /// On a seeded set of random plants the studio's criteria — (17), the delay-independent
+    /// LK, the constant-delay Jensen and Wirtinger LMIs, Jensen- and Wirtinger-RCC for bounded
+    /// and unknown delay rates, the paper's (37) and the robust Wirtinger-RCC of the sliding
+    /// motion — give the same verdicts with this method as with clarabel, and margins equal to
+    /// 1e-6 relative — for margins below 0.1, to 1e-7 absolute: both are solved to gaps and
+    /// residuals of 1e-8 relative to the iterates' sizes (up to ≈ 10 here), so a small
+    /// optimum, or a zero one (an infeasible LMI), is known to that.
+    #[test]
+    fn agrees_with_clarabel_on_seeded_random_criteria() {
+        use crate::lmi::{
+            DelayRate, SlidingData, jensen_constant, jensen_rcc_time_varying_delay, lk_delay_independent, observer_lmi,
+            robust_wirtinger_rcc_time_varying_delay, sliding_paper, wirtinger_constant,
+            wirtinger_rcc_time_varying_delay,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let ipm = LmiSettings::default();
+        let cl = LmiSettings::builder().solver(LmiSolver::Clarabel).kkt_solver(KktSolver::Faer).build();
+        let (mut feasible, mut total, mut worst, mut clarabel_undecided) = (0, 0, 0.0f64, 0);
+        for case in 0..12 {
+            let r = 2 + case % 3;
+            let shift = if case % 4 == 0 { 0.4 } else { -1.5 };
+            let j = DMatrix::from_fn(r, r, |i, k| rng.random_range(-1.0..1.0) + if i == k { shift } else { 0.0 });
+            let jd = random(&mut rng, r, r) * 0.4;
+            let h = rng.random_range(0.05..1.5);
+            let data = SlidingData {
+                a: j.clone(),
+                ad: jd.clone(),
+                d: random(&mut rng, r, 1) * 0.3,
+                dd: random(&mut rng, r, 1) * 0.2,
+                e: random(&mut rng, 1, r) * 0.3,
+                ed: random(&mut rng, 1, r) * 0.2,
+            };
+            let runs: Vec<(&str, Box<dyn Fn(&LmiSettings) -> crate::lmi::LmiResult>)> = vec![
+                ("observer_lmi", Box::new(|s| observer_lmi(&j, &jd, 0.2, s))),
+                ("lk_delay_independent", Box::new(|s| lk_delay_independent(&j, &jd, 0.0, s))),
+                ("jensen_constant", Box::new(|s| jensen_constant(&j, &jd, h, s))),
+                ("wirtinger_constant", Box::new(|s| wirtinger_constant(&j, &jd, h, s))),
+                ("jensen_rcc", Box::new(|s| jensen_rcc_time_varying_delay(&j, &jd, h, DelayRate::Bounded(0.3), s))),
+                ("wirtinger_rcc", Box::new(|s| wirtinger_rcc_time_varying_delay(&j, &jd, h, DelayRate::Unknown, s))),
+                ("sliding_paper", Box::new(|s| sliding_paper(&data, 1.5, 1.2, s))),
+                (
+                    "robust_wirtinger_rcc",
+                    Box::new(|s| robust_wirtinger_rcc_time_varying_delay(&data, h, DelayRate::Bounded(0.2), s)),
+                ),
+            ];
+            for (name, run) in &runs {
+                let a = run(&ipm);
+                let b = run(&cl);
+                total += 1;
+                if !b.decided {
+                    // clarabel stopped at reduced accuracy (t* ≈ 0 on the boundary of
+                    // feasibility); the method is undecided too, or calls the boundary's verdict.
+                    assert_ne!(a.feasible, Some(true), "case {case} {name}: {} vs {}", a.margin, b.margin);
+                    assert!(
+                        a.margin.abs() <= 1e-8 && b.margin.abs() <= 1e-6,
+                        "case {case} {name}: {} vs {}",
+                        a.margin,
+                        b.margin
+                    );
+                    clarabel_undecided += 1;
+                    continue;
+                }
+                // Where clarabel decides, so does the method (it falls back to clarabel when
+                // its own end game fails).
+                assert!(a.decided, "case {case} {name}: {:?}", a.notes);
+                assert_eq!(
+                    a.feasible, b.feasible,
+                    "case {case} {name}: margins {} (ipm) vs {} (clarabel)",
+                    a.margin, b.margin
+                );
+                let rel = (a.margin - b.margin).abs() / a.margin.abs().max(b.margin.abs()).max(0.1);
+                assert!(rel <= 1e-6, "case {case} {name}: margins {} (ipm) vs {} (clarabel)", a.margin, b.margin);
+                worst = worst.max(rel);
+                feasible += usize::from(a.is_feasible());
+            }
+        }
+        eprintln!(
+            "{total} criteria, {feasible} feasible, {clarabel_undecided} undecided by clarabel, largest margin difference {worst:.2e} (relative)"
+        );
+        assert!(clarabel_undecided <= total / 10, "{clarabel_undecided} of {total} undecided by clarabel");
+        // Both kinds of verdict occur.
+        assert!(feasible >= total / 5 && feasible <= total * 4 / 5, "{feasible} of {total} feasible");
+    }
+}
