@@ -241,11 +241,21 @@ pub struct OptionsDto {
     /// Also compute the delay charts of the sliding motion and the observer error (exact
     /// map, every criterion's certified intervals, the robust criteria). Default true.
     pub delay_chart: bool,
+    /// The solver of every LMI: `"ipm"` (the studio's interior-point method, default) or
+    /// `"clarabel"`.
+    pub lmi_solver: crate::lmi::LmiSolver,
 }
 
 impl Default for OptionsDto {
     fn default() -> Self {
-        Self { fc_tolerance: 1e-8, lmi_margin_tol: 1e-8, lmi_max_iter: 200, delay_dependent: true, delay_chart: true }
+        Self {
+            fc_tolerance: 1e-8,
+            lmi_margin_tol: 1e-8,
+            lmi_max_iter: 200,
+            delay_dependent: true,
+            delay_chart: true,
+            lmi_solver: crate::lmi::LmiSolver::Ipm,
+        }
     }
 }
 
@@ -472,7 +482,11 @@ impl DesignRequest {
             case: dto.case,
             gain_rule: dto.gain_rule,
             fc_tolerance: o.fc_tolerance,
-            lmi: LmiSettings::builder().margin_tol(o.lmi_margin_tol).max_iter(o.lmi_max_iter).build(),
+            lmi: LmiSettings::builder()
+                .margin_tol(o.lmi_margin_tol)
+                .max_iter(o.lmi_max_iter)
+                .solver(o.lmi_solver)
+                .build(),
             delay_dependent: o.delay_dependent,
             delay_chart: o.delay_chart,
         })

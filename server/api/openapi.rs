@@ -223,6 +223,7 @@ fn schemas() -> Value {
     m.insert("Options".into(), json!({ "type": "object", "additionalProperties": false, "properties": {
             "fc_tolerance": { "type": "number", "default": 1e-8 }, "lmi_margin_tol": { "type": "number", "default": 1e-8, "exclusiveMinimum": 0 },
             "lmi_max_iter": { "type": "integer", "default": 200, "minimum": 1, "maximum": 1000 }, "delay_chart": { "type": "boolean", "default": true },
+            "lmi_solver": { "enum": ["ipm", "clarabel"], "default": "ipm", "description": "the solver of every LMI of the design" },
             "delay_dependent": { "type": "boolean", "default": true } } }));
     m.insert("DesignRequest".into(), json!({ "type": "object", "required": ["plant"], "additionalProperties": false, "properties": {
             "name": { "type": "string" }, "plant": { "$ref": "#/components/schemas/Plant" },

@@ -75,7 +75,7 @@ use std::time::Instant;
 use faer::Par;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
-use nalgebra::{Cholesky, DMatrix, Dyn};
+use nalgebra::{Cholesky, DMatrix, DVector, DVectorView, DVectorViewMut, Dyn};
 
 use super::model::{LmiProblem, MatKind, ScalarKind, Term, Values};
 use super::solve::{LmiSettings, LmiSolver, LmiStatus, Solution};
@@ -133,7 +133,14 @@ struct Block {
     c: DMatrix<f64>,
     halves: Vec<Half>,
     scalars: Vec<ScalarCoeff>,
+    /// For a small block: the y-columns it involves and `vec(F(e_j))` for each of them
+    /// (N² × columns), so that F(y) and its adjoint are one matrix–vector product each.
+    dense: Option<(Vec<usize>, DMatrix<f64>)>,
 }
+
+/// Largest N²·columns for which a block keeps the dense map of [`Block::dense`] (480 kB;
+/// above it the halves are cheaper: at r = 16 a 280 000-entry map made the solve 1.6× slower).
+const DENSE_LIMIT: usize = 60_000;
 
 /// One linear row `s = rhs − Σ coeff·y_col ≥ 0`.
 #[derive(Debug, Clone)]
@@ -164,6 +171,53 @@ fn offsets(sizes: &[usize]) -> Vec<usize> {
             o
         })
         .collect()
+}
+
+/// The dense map of [`Block::dense`] for a block small enough, built from its halves
+/// (`w U e_α e_βᵀ V` is the outer product of U's column α and V's row β) and scalars.
+fn dense_map(b: &Block, vars: &[VarLayout], limit: usize) -> Option<(Vec<usize>, DMatrix<f64>)> {
+    let n = b.dim;
+    let mut cols: Vec<usize> = Vec::new();
+    for h in &b.halves {
+        let v = &vars[h.var];
+        cols.extend(v.off..v.off + v.unknowns.len());
+    }
+    cols.extend(b.scalars.iter().map(|s| s.col));
+    cols.sort_unstable();
+    cols.dedup();
+    if n * n * cols.len() > limit {
+        return None;
+    }
+    let mut a = DMatrix::<f64>::zeros(n * n, cols.len());
+    let index = |c: usize| cols.binary_search(&c).ok();
+    for h in &b.halves {
+        let v = &vars[h.var];
+        for (k, un) in v.unknowns.iter().enumerate() {
+            let j = index(v.off + k)?;
+            let mut col = a.column_mut(j);
+            for &(a0, b0) in un.positions() {
+                let (alpha, beta) = if h.transposed { (b0, a0) } else { (a0, b0) };
+                for cc in 0..h.v.ncols() {
+                    let vb = h.w * h.v[(beta, cc)];
+                    if vb == 0.0 {
+                        continue;
+                    }
+                    let base = (h.col_off + cc) * n + h.row_off;
+                    for rr in 0..h.u.nrows() {
+                        col[base + rr] += h.u[(rr, alpha)] * vb;
+                    }
+                }
+            }
+        }
+    }
+    for s in &b.scalars {
+        let j = index(s.col)?;
+        let mut col = a.column_mut(j);
+        for (i, v) in s.c.iter().enumerate() {
+            col[i] += v;
+        }
+    }
+    Some((cols, a))
 }
 
 /// `m / s` with `s` = ± max |mᵢⱼ|, signed so that the first nonzero entry of the result is
@@ -212,6 +266,12 @@ fn merge_halves(halves: Vec<Half>) -> Vec<Half> {
 impl MarginProgram {
     /// The margin program of `p` (validated by the caller) with the bounds of `settings`.
     pub(crate) fn new(p: &LmiProblem, settings: &LmiSettings) -> Self {
+        Self::with_dense_limit(p, settings, DENSE_LIMIT)
+    }
+
+    /// [`MarginProgram::new`] with blocks kept dense up to `dense_limit` entries (tests run
+    /// both representations).
+    fn with_dense_limit(p: &LmiProblem, settings: &LmiSettings, dense_limit: usize) -> Self {
         let mut vars = Vec::with_capacity(p.mat_vars.len());
         let mut off = 0;
         for info in &p.mat_vars {
@@ -293,7 +353,7 @@ impl MarginProgram {
                 scalars.push(ScalarCoeff { col: scalar_off + sid, c });
             }
             scalars.push(ScalarCoeff { col: t, c: DMatrix::identity(dim, dim) });
-            blocks.push(Block { dim, c: -m0, halves: merge_halves(halves), scalars });
+            blocks.push(Block { dim, c: -m0, halves: merge_halves(halves), scalars, dense: None });
         }
 
         let mut lp = Vec::new();
@@ -316,9 +376,16 @@ impl MarginProgram {
                         c: DMatrix::zeros(k, k),
                         halves: vec![half(-1.0)],
                         scalars: vec![ScalarCoeff { col: t, c: DMatrix::identity(k, k) }],
+                        dense: None,
                     });
                     // I − P ⪰ 0.
-                    blocks.push(Block { dim: k, c: DMatrix::identity(k, k), halves: vec![half(1.0)], scalars: vec![] });
+                    blocks.push(Block {
+                        dim: k,
+                        c: DMatrix::identity(k, k),
+                        halves: vec![half(1.0)],
+                        scalars: vec![],
+                        dense: None,
+                    });
                 }
                 MatKind::SymmetricPositive => {}
                 MatKind::Symmetric | MatKind::Full => {
@@ -345,6 +412,9 @@ impl MarginProgram {
             }
         }
         lp.push(LpRow { rhs: 1.0, coeffs: vec![(t, 1.0)] });
+        for b in &mut blocks {
+            b.dense = dense_map(b, &vars, dense_limit);
+        }
         let scalar_kinds = p.scalar_vars.iter().map(|s| s.kind).collect();
         Self { m, t, scalar_off, vars, scalar_kinds, blocks, lp }
     }
@@ -374,6 +444,12 @@ impl MarginProgram {
     /// `F_k(y)` of block k, given the matrix variables at y.
     fn apply_block(&self, b: &Block, xs: &[DMatrix<f64>], y: &[f64]) -> DMatrix<f64> {
         let mut out = DMatrix::zeros(b.dim, b.dim);
+        if let Some((cols, a)) = &b.dense {
+            let yk = DVector::from_iterator(cols.len(), cols.iter().map(|&c| y[c]));
+            let mut v = DVectorViewMut::from_slice(out.as_mut_slice(), b.dim * b.dim);
+            v.gemv(1.0, a, &yk, 0.0);
+            return out;
+        }
         for h in &b.halves {
             let x = &xs[h.var];
             let prod = if h.transposed { &h.u * x.transpose() * &h.v } else { &h.u * x * &h.v };
@@ -410,6 +486,15 @@ impl MarginProgram {
     /// Add `tr(F_{k,i} G)` for every unknown i to `out` (G any square matrix of the block's
     /// size; `tr(U B V G) = (V G U)[β, α]` for `B = e_α e_βᵀ`).
     fn adjoint_block(&self, b: &Block, g: &DMatrix<f64>, out: &mut [f64]) {
+        if let Some((cols, a)) = &b.dense {
+            // tr(F_j G) = vec(F_j)·vec(G) for a symmetric F_j.
+            let gv = DVectorView::from_slice(g.as_slice(), b.dim * b.dim);
+            let r = a.tr_mul(&gv);
+            for (c, v) in cols.iter().zip(r.iter()) {
+                out[*c] += v;
+            }
+            return;
+        }
         for h in &b.halves {
             let gblk = g.view((h.col_off, h.row_off), (h.v.ncols(), h.u.nrows()));
             let w = &h.v * gblk * &h.u;
@@ -1050,36 +1135,47 @@ mod tests {
         p
     }
 
+    /// The program with every block as halves and with every block dense.
+    fn both(p: &LmiProblem) -> [MarginProgram; 2] {
+        let s = LmiSettings::default();
+        let (halves, dense) =
+            (MarginProgram::with_dense_limit(p, &s, 0), MarginProgram::with_dense_limit(p, &s, usize::MAX));
+        assert!(halves.blocks.iter().all(|b| b.dense.is_none()) && dense.blocks.iter().all(|b| b.dense.is_some()));
+        [halves, dense]
+    }
+
     fn unit(m: usize, i: usize) -> Vec<f64> {
         let mut e = vec![0.0; m];
         e[i] = 1.0;
         e
     }
 
-    /// F(e_i) of every LMI block equals the model's own assembly (`BlockLmi::eval`, the
+    /// In both representations of a block (halves, dense map), F(e_i) of every LMI block
+    /// equals the model's own assembly (`BlockLmi::eval`, the
     /// path of the independent check) at the basis value of unknown i, minus the constant.
     #[test]
     fn the_halves_assemble_the_model() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let p = mixed_problem(&mut rng);
-        let prog = MarginProgram::new(&p, &LmiSettings::default());
-        let zero = Values::zeros(&p);
-        for i in 0..prog.unknowns() {
-            let (f, _) = prog.apply_linear(&unit(prog.m, i));
-            let mut v = Values::zeros(&p);
-            let mut t_coeff = 0.0;
-            if i == prog.t {
-                t_coeff = 1.0;
-            } else if i >= prog.scalar_off {
-                v.scalars[i - prog.scalar_off] = 1.0;
-            } else {
-                let vid = prog.vars.iter().rposition(|l| l.off <= i && i < l.off + l.unknowns.len()).unwrap();
-                v.mats[vid] = p.mat_vars[vid].basis(i - prog.vars[vid].off);
-            }
-            for (k, lmi) in p.lmis.iter().enumerate() {
-                let n = lmi.dim();
-                let expected = lmi.eval(&v) - lmi.eval(&zero) + DMatrix::identity(n, n) * t_coeff;
-                assert!((&f[k] - &expected).norm() < 1e-12, "unknown {i}, LMI {k}: {}", f[k]);
+        for prog in both(&p) {
+            let zero = Values::zeros(&p);
+            for i in 0..prog.unknowns() {
+                let (f, _) = prog.apply_linear(&unit(prog.m, i));
+                let mut v = Values::zeros(&p);
+                let mut t_coeff = 0.0;
+                if i == prog.t {
+                    t_coeff = 1.0;
+                } else if i >= prog.scalar_off {
+                    v.scalars[i - prog.scalar_off] = 1.0;
+                } else {
+                    let vid = prog.vars.iter().rposition(|l| l.off <= i && i < l.off + l.unknowns.len()).unwrap();
+                    v.mats[vid] = p.mat_vars[vid].basis(i - prog.vars[vid].off);
+                }
+                for (k, lmi) in p.lmis.iter().enumerate() {
+                    let n = lmi.dim();
+                    let expected = lmi.eval(&v) - lmi.eval(&zero) + DMatrix::identity(n, n) * t_coeff;
+                    assert!((&f[k] - &expected).norm() < 1e-12, "unknown {i}, LMI {k}: {}", f[k]);
+                }
             }
         }
     }
@@ -1090,15 +1186,16 @@ mod tests {
     fn the_adjoint_is_the_transpose_of_f() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let p = mixed_problem(&mut rng);
-        let prog = MarginProgram::new(&p, &LmiSettings::default());
-        let y: Vec<f64> = (0..prog.m).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let g: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random(&mut rng, b.dim, b.dim)).collect();
-        let gl: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(-1.0..1.0)).collect();
-        let (f, fl) = prog.apply_linear(&y);
-        let lhs: f64 = prog.adjoint(&g, &gl).iter().zip(&y).map(|(a, b)| a * b).sum();
-        let rhs: f64 = f.iter().zip(&g).map(|(fk, gk)| (fk * gk).trace()).sum::<f64>()
-            + fl.iter().zip(&gl).map(|(a, b)| a * b).sum::<f64>();
-        assert!((lhs - rhs).abs() < 1e-10 * rhs.abs().max(1.0), "{lhs} vs {rhs}");
+        for prog in both(&p) {
+            let y: Vec<f64> = (0..prog.m).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let g: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random(&mut rng, b.dim, b.dim)).collect();
+            let gl: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(-1.0..1.0)).collect();
+            let (f, fl) = prog.apply_linear(&y);
+            let lhs: f64 = prog.adjoint(&g, &gl).iter().zip(&y).map(|(a, b)| a * b).sum();
+            let rhs: f64 = f.iter().zip(&g).map(|(fk, gk)| (fk * gk).trace()).sum::<f64>()
+                + fl.iter().zip(&gl).map(|(a, b)| a * b).sum::<f64>();
+            assert!((lhs - rhs).abs() < 1e-10 * rhs.abs().max(1.0), "{lhs} vs {rhs}");
+        }
     }
 
     /// The Schur complement formed from the terms equals its definition
@@ -1108,18 +1205,20 @@ mod tests {
     fn the_schur_complement_equals_its_definition() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let p = mixed_problem(&mut rng);
-        let prog = MarginProgram::new(&p, &LmiSettings::default());
-        let x: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
-        let z: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
-        let d: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(0.1..2.0)).collect();
-        let fs: Vec<(Vec<DMatrix<f64>>, Vec<f64>)> = (0..prog.m).map(|i| prog.apply_linear(&unit(prog.m, i))).collect();
-        let mm = prog.schur(&x, &z, &d);
-        for i in 0..prog.m {
-            for j in 0..prog.m {
-                let mut e: f64 =
-                    (0..prog.blocks.len()).map(|k| (&fs[i].0[k] * &x[k] * &fs[j].0[k] * &z[k]).trace()).sum();
-                e += (0..prog.lp.len()).map(|l| fs[i].1[l] * d[l] * fs[j].1[l]).sum::<f64>();
-                assert!((mm[(i, j)] - e).abs() < 1e-10 * e.abs().max(1.0), "M[{i},{j}] = {} vs {e}", mm[(i, j)]);
+        for prog in both(&p) {
+            let x: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
+            let z: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
+            let d: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(0.1..2.0)).collect();
+            let fs: Vec<(Vec<DMatrix<f64>>, Vec<f64>)> =
+                (0..prog.m).map(|i| prog.apply_linear(&unit(prog.m, i))).collect();
+            let mm = prog.schur(&x, &z, &d);
+            for i in 0..prog.m {
+                for j in 0..prog.m {
+                    let mut e: f64 =
+                        (0..prog.blocks.len()).map(|k| (&fs[i].0[k] * &x[k] * &fs[j].0[k] * &z[k]).trace()).sum();
+                    e += (0..prog.lp.len()).map(|l| fs[i].1[l] * d[l] * fs[j].1[l]).sum::<f64>();
+                    assert!((mm[(i, j)] - e).abs() < 1e-10 * e.abs().max(1.0), "M[{i},{j}] = {} vs {e}", mm[(i, j)]);
+                }
             }
         }
     }
