@@ -20,7 +20,9 @@
 //! | every LMI as a CVXPY / YALMIP script | [`export`] | §7 | (17), (37), (38) |
 //! | closed-loop simulation | [`sim`] | §8 | — |
 //! | Rerun recordings | [`record`] | §8 | — |
-//! | `ftsmc-studio simulate` | [`cli`] | §8 | — |
+//! | `ftsmc-studio simulate`, `merge`, `slurm` | [`cli`] | §8 | — |
+//! | shards of a batch and their merge | [`shard`] | §8 | — |
+//! | the batch as a Slurm job array | [`slurm`] | §8 | — |
 //! | HTTP API | [`api`] | — | — |
 //!
 //! The math modules (everything above `sim`) import no axum, tokio or rerun.
@@ -47,7 +49,9 @@ pub mod api;
 pub mod cli;
 pub mod examples;
 pub mod record;
+pub mod shard;
 pub mod sim;
+pub mod slurm;
 pub mod store;
 
 /// Pure-Rust BLAS/LAPACK entry points (Fortran ABI) that clarabel's SDP support links

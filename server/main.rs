@@ -3,7 +3,11 @@
 //! - no arguments: serve the studio on 127.0.0.1:8080 with the built-in examples;
 //! - `design FILE.json`: print the design result as pretty JSON (exit 1 if the input is
 //!   invalid, 2 if the design is computed but not valid);
-//! - `simulate FILE.json [--out runs.rrd]`: design + batched closed-loop simulation;
+//! - `simulate FILE.json [--shard I/N] [--out runs.rrd]`: design + batched closed-loop
+//!   simulation (of shard I of N only, with `--shard`);
+//! - `merge SHARD.json… [--rrd SHARD.rrd… --out merged.rrd]`: the whole batch's result from
+//!   its shards;
+//! - `slurm FILE.json --shards N [...]`: the sbatch script of the batch as a job array;
 //! - `delay FILE.json`: the delay chart of x' = A x + Ad x(t − d(t)) (exact map beside every
 //!   criterion's certified intervals) as pretty JSON;
 //! - `serve --addr ADDR --data-dir DIR`: the HTTP studio.
@@ -67,6 +71,51 @@ enum Command {
         /// Write the batch's Rerun recording here (.rrd; open with a rerun 0.36 viewer).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Run only shard I of N (0 ≤ I < N): the batch's runs split into N contiguous,
+        /// balanced parts, the first T mod N one run longer; the JSON gets a `shard` header
+        /// for `merge`.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
+    },
+    /// Merge the results of `simulate --shard I/N` (every I once, any order) into the whole
+    /// batch's result JSON on stdout, identical to a one-machine `simulate`.
+    Merge {
+        /// The shard results (JSON).
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// The shard recordings (one per shard, any order) to merge into `--out`.
+        #[arg(long, num_args = 1.., value_name = "SHARD.rrd")]
+        rrd: Vec<PathBuf>,
+        /// Where to write the merged recording (with `--rrd`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Print the sbatch script that runs the batch as a Slurm job array of N shards and then
+    /// submits their merge (`--dependency=afterok`). Submit it with `sbatch SCRIPT`.
+    Slurm {
+        /// The simulate request (JSON).
+        file: PathBuf,
+        /// Number of shards (array tasks), 1 ≤ N ≤ the batch's runs.
+        #[arg(long)]
+        shards: usize,
+        /// Slurm partition.
+        #[arg(long)]
+        partition: Option<String>,
+        /// Time limit per task, HH:MM:SS.
+        #[arg(long)]
+        time: Option<String>,
+        /// CPUs per task (also the threads of each shard).
+        #[arg(long)]
+        cpus_per_task: Option<u32>,
+        /// Directory of the shards, logs and merged result (default: the current one).
+        #[arg(long)]
+        workdir: Option<PathBuf>,
+        /// The ftsmc-studio binary the tasks run (default: this one).
+        #[arg(long)]
+        binary: Option<PathBuf>,
+        /// Write the script here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     // [api] serve subcommand
     /// Serve the studio (web page + HTTP API).
@@ -115,6 +164,26 @@ enum Command {
         /// /api/health).
         #[arg(long)]
         allow_anonymous: bool,
+        /// Where `POST /api/jobs` runs a batch: `local` (this machine) or `slurm` (a job array
+        /// submitted with sbatch from DATA_DIR/slurm/JOB, merged on the cluster).
+        #[arg(long, value_enum, default_value = "local")]
+        executor: ExecutorKind,
+        /// With `--executor slurm`: shards per job (fewer for smaller batches).
+        #[arg(long, default_value_t = 4)]
+        slurm_shards: usize,
+        /// With `--executor slurm`: the partition.
+        #[arg(long)]
+        slurm_partition: Option<String>,
+        /// With `--executor slurm`: the time limit per task, HH:MM:SS.
+        #[arg(long)]
+        slurm_time: Option<String>,
+        /// With `--executor slurm`: CPUs per task.
+        #[arg(long)]
+        slurm_cpus_per_task: Option<u32>,
+        /// With `--executor slurm`: fail a job that has not come back from the cluster after
+        /// this many seconds (default one day).
+        #[arg(long, default_value_t = 86_400)]
+        slurm_timeout_secs: u64,
     },
 }
 
@@ -168,6 +237,15 @@ fn run_design(file: &PathBuf) -> Result<ExitCode, String> {
     }
 }
 
+/// `serve --executor`.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum ExecutorKind {
+    /// This machine.
+    Local,
+    /// A Slurm cluster reached with sbatch / scontrol on this host.
+    Slurm,
+}
+
 /// The `export` formats.
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum ExportFormat {
@@ -203,7 +281,19 @@ fn main() -> ExitCode {
         Some(Command::Delay { file }) => run_delay(&file),
         Some(Command::Surfaces { file }) => run_surfaces(&file),
         // [sim] simulate dispatch
-        Some(Command::Simulate { file, out }) => ftsmc_studio::cli::simulate(&file, out.as_deref()),
+        Some(Command::Simulate { file, out, shard }) => {
+            // Parsed here rather than by clap, so a bad I/N exits 1 (bad input) like every
+            // other bad input of `simulate`, not 2 (which means an invalid design).
+            match shard.as_deref().map(str::parse::<ftsmc_studio::shard::ShardSpec>).transpose() {
+                Ok(shard) => ftsmc_studio::cli::simulate(&file, out.as_deref(), shard),
+                Err(e) => Err(e.to_string()),
+            }
+        }
+        Some(Command::Merge { files, rrd, out }) => ftsmc_studio::cli::merge(&files, &rrd, out.as_deref()),
+        Some(Command::Slurm { file, shards, partition, time, cpus_per_task, workdir, binary, out }) => {
+            let options = ftsmc_studio::slurm::SlurmOptions { shards, partition, time, cpus_per_task, workdir, binary };
+            ftsmc_studio::cli::slurm(&file, &options, out.as_deref())
+        }
         // [api] serve dispatch
         Some(Command::Serve {
             addr,
@@ -219,9 +309,33 @@ fn main() -> ExitCode {
             token_file,
             read_token_file,
             allow_anonymous,
+            executor,
+            slurm_shards,
+            slurm_partition,
+            slurm_time,
+            slurm_cpus_per_task,
+            slurm_timeout_secs,
         }) => {
             let access = ftsmc_studio::api::auth::AccessSetup { token_file, read_token_file, allow_anonymous };
-            let mut config = ftsmc_studio::api::ServeConfig { addr, data_dir, access, ..Default::default() };
+            let executor = match executor {
+                ExecutorKind::Local => ftsmc_studio::api::Executor::Local,
+                ExecutorKind::Slurm => {
+                    let exec = ftsmc_studio::slurm::SlurmExecutor {
+                        shards: slurm_shards,
+                        partition: slurm_partition,
+                        time: slurm_time,
+                        cpus_per_task: slurm_cpus_per_task,
+                        timeout: std::time::Duration::from_secs(slurm_timeout_secs),
+                        ..Default::default()
+                    };
+                    if let Err(e) = exec.check() {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(1);
+                    }
+                    ftsmc_studio::api::Executor::Slurm(exec)
+                }
+            };
+            let mut config = ftsmc_studio::api::ServeConfig { addr, data_dir, access, executor, ..Default::default() };
             if let Some(dir) = web_dir {
                 config.web_dir = dir;
             }

@@ -34,7 +34,7 @@ use std::path::Path;
 use rerun::{RecordingStream, RecordingStreamBuilder, Scalars, SeriesLines, TextDocument, TimeColumn};
 
 use crate::sim::trace::FlatRows;
-use crate::sim::{RecordedRun, RunResult, SimulationOutcome};
+use crate::sim::{RecordedRun, RunResult, SimulationOutcome, Summary};
 
 /// The application id of every recording.
 pub const APP_ID: &str = "ftsmc-studio";
@@ -63,7 +63,17 @@ fn rr<E: std::fmt::Display>(e: E) -> RecordError {
 
 /// The whole recording of a batch as `.rrd` bytes (built in memory).
 pub fn rrd_bytes(outcome: &SimulationOutcome) -> Result<Vec<u8>, RecordError> {
-    let (rec, storage) = RecordingStreamBuilder::new(APP_ID).enabled(true).memory().map_err(rr)?;
+    rrd_bytes_as(outcome, None)
+}
+
+/// [`rrd_bytes`] with the given recording id (a shard's, [`crate::shard::ShardHeader::recording_id`];
+/// random when `None`).
+pub fn rrd_bytes_as(outcome: &SimulationOutcome, recording_id: Option<&str>) -> Result<Vec<u8>, RecordError> {
+    let mut builder = RecordingStreamBuilder::new(APP_ID).enabled(true);
+    if let Some(id) = recording_id {
+        builder = builder.recording_id(id);
+    }
+    let (rec, storage) = builder.memory().map_err(rr)?;
     log_outcome(&rec, outcome)?;
     rec.flush_blocking().map_err(rr)?;
     let bytes = storage.drain_as_bytes().map_err(rr)?;
@@ -73,21 +83,95 @@ pub fn rrd_bytes(outcome: &SimulationOutcome) -> Result<Vec<u8>, RecordError> {
 
 /// Write the recording to `path` (temporary file in the same directory, then rename).
 pub fn write_rrd(path: &Path, outcome: &SimulationOutcome) -> Result<(), RecordError> {
-    let bytes = rrd_bytes(outcome)?;
-    fn io(p: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
-        move |source| RecordError::Io { path: p.display().to_string(), source }
-    }
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => std::path::PathBuf::from("."),
-    };
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "runs.rrd".into());
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    write_rrd_as(path, outcome, None)
+}
+
+/// [`write_rrd`] with the given recording id (random when `None`).
+pub fn write_rrd_as(path: &Path, outcome: &SimulationOutcome, recording_id: Option<&str>) -> Result<(), RecordError> {
+    let bytes = rrd_bytes_as(outcome, recording_id)?;
+    let tmp = tmp_beside(path);
     let result = (|| {
         let mut f = std::fs::File::create(&tmp).map_err(io(&tmp))?;
         f.write_all(&bytes).map_err(io(&tmp))?;
         f.sync_all().map_err(io(&tmp))?;
         std::fs::rename(&tmp, path).map_err(io(path))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+fn io(p: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
+    move |source| RecordError::Io { path: p.display().to_string(), source }
+}
+
+/// A temporary file name in `path`'s directory (renamed onto `path` when complete).
+fn tmp_beside(path: &Path) -> std::path::PathBuf {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => std::path::PathBuf::from("."),
+    };
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "runs.rrd".into());
+    dir.join(format!(".{name}.{}.tmp", std::process::id()))
+}
+
+fn open_rrd(
+    path: &Path,
+) -> Result<impl Iterator<Item = Result<rerun::log::LogMsg, impl std::fmt::Display>>, RecordError> {
+    let file = std::fs::File::open(path).map_err(io(path))?;
+    Ok(rerun::external::re_log_encoding::DecoderApp::decode_lazy(std::io::BufReader::new(file)))
+}
+
+/// The recording id of the `.rrd` at `path` (its first recording's store info).
+pub fn recording_id_of(path: &Path) -> Result<String, RecordError> {
+    for msg in open_rrd(path)? {
+        let msg = msg.map_err(|e| RecordError::Rerun(format!("{}: {e}", path.display())))?;
+        if let rerun::log::LogMsg::SetStoreInfo(info) = &msg {
+            if info.info.store_id.is_recording() {
+                return Ok(info.info.store_id.recording_id().as_str().to_owned());
+            }
+        }
+    }
+    Err(RecordError::Rerun(format!("{}: no recording in the file", path.display())))
+}
+
+/// Merge shard recordings (`shards`, in shard order) into one recording at `out` with
+/// recording id `recording_id`: every chunk of every shard's recording is forwarded as it is
+/// decoded (one chunk in memory at a time, plus the SDK's batcher), except each shard's
+/// `/summary` (replaced by `summary_markdown`, the merged batch's), the `/design` of every
+/// shard but the first (the same document), and the shards' own recording properties.
+/// Written to a temporary file beside `out`, then renamed.
+pub fn merge_rrd(
+    shards: &[std::path::PathBuf],
+    summary_markdown: &str,
+    recording_id: &str,
+    out: &Path,
+) -> Result<(), RecordError> {
+    let tmp = tmp_beside(out);
+    let result = (|| {
+        let rec = RecordingStreamBuilder::new(APP_ID).recording_id(recording_id).save(&tmp).map_err(rr)?;
+        rec.log_static("summary", &TextDocument::from_markdown(summary_markdown)).map_err(rr)?;
+        for (k, path) in shards.iter().enumerate() {
+            for msg in open_rrd(path)? {
+                let msg = msg.map_err(|e| RecordError::Rerun(format!("{}: {e}", path.display())))?;
+                let rerun::log::LogMsg::ArrowMsg(store, arrow) = &msg else { continue };
+                if !store.is_recording() {
+                    continue;
+                }
+                let chunk = rerun::log::Chunk::from_arrow_msg(arrow).map_err(rr)?;
+                let entity = chunk.entity_path();
+                if entity.is_reserved() || *entity == "summary".into() || (k > 0 && *entity == "design".into()) {
+                    continue;
+                }
+                rec.send_chunk(chunk);
+            }
+        }
+        rec.flush_blocking().map_err(rr)?;
+        drop(rec);
+        let f = std::fs::File::open(&tmp).map_err(io(&tmp))?;
+        f.sync_all().map_err(io(&tmp))?;
+        std::fs::rename(&tmp, out).map_err(io(out))
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -188,7 +272,18 @@ fn design_markdown(o: &SimulationOutcome) -> String {
 }
 
 fn summary_markdown(o: &SimulationOutcome) -> String {
-    let sm = &o.batch.summary;
+    summary_markdown_of(&o.batch.summary, o.settings.step, o.settings.steps, o.settings.end_time, &o.warnings)
+}
+
+/// The `/summary` document of a batch: its summary, step h (s), steps, end time (s) and
+/// warnings (the same text for one machine and for a merge of shards).
+pub fn summary_markdown_of(
+    sm: &Summary,
+    step_secs: f64,
+    steps: u64,
+    end_time_secs: f64,
+    warnings: &[String],
+) -> String {
     let mut s = format!(
         "# Batch\n\n- runs: {}\n- diverged: {}\n- outside theory: {}\n- reached the band: {:.1} %\n- within ‖σ(0)‖/α: {}\n- step h = {} s, {} steps, T = {} s\n\n| metric | min | median | max | runs |\n|---|---|---|---|---|\n",
         sm.runs,
@@ -196,14 +291,14 @@ fn summary_markdown(o: &SimulationOutcome) -> String {
         sm.outside_theory,
         100.0 * sm.reached_fraction,
         sm.reached_within_bound_fraction.map_or_else(|| "—".into(), |f| format!("{:.1} %", 100.0 * f)),
-        o.settings.step,
-        o.settings.steps,
-        o.settings.end_time
+        step_secs,
+        steps,
+        end_time_secs
     );
     for (k, v) in &sm.metrics {
         s.push_str(&format!("| {k} | {:.4e} | {:.4e} | {:.4e} | {} |\n", v.min, v.median, v.max, v.count));
     }
-    for w in &o.warnings {
+    for w in warnings {
         s.push_str(&format!("\n> {w}\n"));
     }
     s

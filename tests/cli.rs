@@ -468,6 +468,275 @@ fn simulate_exits_0_when_a_run_diverges() {
 }
 
 // ---------------------------------------------------------------------------------------
+// shards and merge (README, "Beyond one machine")
+
+/// A Monte Carlo batch of 2 scenarios × 5 runs = 10 runs (3 and 7 do not divide it), with
+/// perturbed initial functions, adversarial uncertainty in one scenario, and every run
+/// recorded.
+fn monte_carlo_batch() -> Value {
+    let mut v = quick_simulate();
+    v["simulation"]["monte_carlo"] = json!({"runs": 5, "seed": 11, "x0_spread": 0.2});
+    v["simulation"]["record_runs"] = json!(10);
+    v
+}
+
+/// `v` without its members named `*_ms` (the design's measured wall-clock times, which differ
+/// between any two runs of the same request).
+fn without_timings(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => Value::Object(
+            m.iter().filter(|(k, _)| !k.ends_with("_ms")).map(|(k, x)| (k.clone(), without_timings(x))).collect(),
+        ),
+        Value::Array(a) => Value::Array(a.iter().map(without_timings).collect()),
+        _ => v.clone(),
+    }
+}
+
+/// `other` is the one-machine result `single` of the same batch: byte for byte from `"runs"`
+/// on (every run, the summary, `recording`, the warnings, the theory note), `settings` equal,
+/// and `design` equal but for its wall-clock timings.
+fn assert_same_batch(single: &[u8], other: &[u8], what: &str) {
+    let (a, b) = (String::from_utf8_lossy(single), String::from_utf8_lossy(other));
+    let mark = "\n  \"runs\": [";
+    let (ia, ib) = (
+        a.find(mark).expect("runs in the single result"),
+        b.find(mark).unwrap_or_else(|| panic!("{what}: no runs in\n{b}")),
+    );
+    assert!(a[ia..] == b[ib..], "{what}: differs from the single run from `runs` on:\n{}", &b[ib..]);
+    let (va, vb): (Value, Value) = (serde_json::from_str(&a).expect("JSON"), serde_json::from_str(&b).expect("JSON"));
+    assert_eq!(va["settings"], vb["settings"], "{what}: settings");
+    assert_eq!(without_timings(&va["design"]), without_timings(&vb["design"]), "{what}: design");
+    assert_eq!(va.as_object().map(|o| o.len()), vb.as_object().map(|o| o.len()), "{what}: members");
+}
+
+/// Run `simulate REQ --shard I/N [--out DIR/shard-I.rrd]` for every I; the shard JSON paths
+/// (and recording paths).
+fn run_shards(dir: &Path, req: &Path, n: usize, rrd: bool) -> (Vec<PathBuf>, Vec<PathBuf>) {
+    let (mut jsons, mut rrds) = (Vec::new(), Vec::new());
+    for i in 0..n {
+        let mut args = vec![
+            OsStr::new("simulate").to_owned(),
+            req.as_os_str().to_owned(),
+            "--shard".into(),
+            format!("{i}/{n}").into(),
+        ];
+        if rrd {
+            let out = dir.join(format!("shard-{i}-of-{n}.rrd"));
+            args.extend([OsStr::new("--out").to_owned(), out.clone().into_os_string()]);
+            rrds.push(out);
+        }
+        let r = cli(&args);
+        r.expect_code(0);
+        let path = dir.join(format!("shard-{i}-of-{n}.json"));
+        std::fs::write(&path, &r.stdout).expect("write the shard");
+        jsons.push(path);
+    }
+    (jsons, rrds)
+}
+
+fn merge_args(jsons: &[PathBuf]) -> Vec<std::ffi::OsString> {
+    let mut args = vec![OsStr::new("merge").to_owned()];
+    args.extend(jsons.iter().map(|p| p.clone().into_os_string()));
+    args
+}
+
+#[test]
+fn shards_merged_are_the_single_run_byte_for_byte_for_1_2_3_and_7_shards() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let req = write_json(dir.path(), "request.json", &monte_carlo_batch());
+    // The reference: the whole batch on one machine.
+    let single = cli([OsStr::new("simulate"), req.as_os_str()]);
+    single.expect_code(0);
+    let whole = single.json();
+    assert_eq!(whole["runs"].as_array().expect("runs").len(), 10);
+    for n in [1usize, 2, 3, 7] {
+        let (mut jsons, _) = run_shards(dir.path(), &req, n, false);
+        // Each shard holds its contiguous share (README's split rule, by hand: 10 = 4+3+3 for
+        // N = 3, 2+2+2+1+1+1+1 for N = 7) with the batch indices, and names the batch.
+        let sizes: Vec<usize> = match n {
+            1 => vec![10],
+            2 => vec![5, 5],
+            3 => vec![4, 3, 3],
+            _ => vec![2, 2, 2, 1, 1, 1, 1],
+        };
+        let mut next = 0;
+        for (i, path) in jsons.iter().enumerate() {
+            let v: Value = serde_json::from_slice(&std::fs::read(path).expect("shard")).expect("shard JSON");
+            assert_eq!(v["shard"]["index"], i);
+            assert_eq!(v["shard"]["count"], n);
+            assert_eq!(v["shard"]["total_runs"], 10);
+            assert_eq!(v["shard"]["request_sha256"].as_str().map(str::len), Some(64));
+            let idx: Vec<u64> =
+                v["runs"].as_array().expect("runs").iter().map(|r| r["index"].as_u64().unwrap()).collect();
+            assert_eq!(idx, (next..next + sizes[i] as u64).collect::<Vec<_>>(), "shard {i}/{n}");
+            next += sizes[i] as u64;
+            // A shard's run is the whole batch's run of that index, bit for bit.
+            for run in v["runs"].as_array().unwrap() {
+                let k = run["index"].as_u64().unwrap() as usize;
+                assert_eq!(run, &whole["runs"][k], "run {k} in shard {i}/{n}");
+            }
+        }
+        // Merge in any order: stdout is the one-machine stdout.
+        jsons.reverse();
+        let merged = cli(merge_args(&jsons));
+        merged.expect_code(0);
+        assert_same_batch(&single.stdout, &merged.stdout, &format!("N = {n}"));
+        assert!(merged.stderr.is_empty(), "{}", merged.stderr);
+    }
+}
+
+#[test]
+fn merge_refuses_a_missing_shard_a_duplicate_and_a_shard_of_another_request() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let req = write_json(dir.path(), "request.json", &monte_carlo_batch());
+    let (jsons, _) = run_shards(dir.path(), &req, 3, false);
+    let fails = |files: &[PathBuf]| {
+        let r = cli(merge_args(files));
+        r.expect_code(1).expect_empty_stdout();
+        r.stderr
+    };
+    let e = fails(&[jsons[0].clone(), jsons[2].clone()]);
+    assert!(e.contains("shards [1] of 3 are missing"), "{e}");
+    let e = fails(&[jsons[0].clone(), jsons[1].clone(), jsons[1].clone(), jsons[2].clone()]);
+    assert!(e.contains("shard 1/3 is given twice"), "{e}");
+
+    // Another request (another Monte Carlo seed): same shape, different hash.
+    let mut other = monte_carlo_batch();
+    other["simulation"]["monte_carlo"]["seed"] = json!(12);
+    let other_dir = dir.path().join("other");
+    std::fs::create_dir(&other_dir).expect("mkdir");
+    let other_req = write_json(&other_dir, "request.json", &other);
+    let (other_jsons, _) = run_shards(&other_dir, &other_req, 3, false);
+    let e = fails(&[jsons[0].clone(), other_jsons[1].clone(), jsons[2].clone()]);
+    assert!(e.contains("is a shard of another batch") && e.contains("request_sha256"), "{e}");
+    // Shards of the same request cut differently do not mix either.
+    let (two, _) = run_shards(&other_dir, &req, 2, false);
+    let e = fails(&[jsons[0].clone(), jsons[1].clone(), two[1].clone()]);
+    assert!(e.contains("count differs"), "{e}");
+    // A one-machine result is not a shard.
+    let single = cli([OsStr::new("simulate"), req.as_os_str()]);
+    let path = dir.path().join("single.json");
+    std::fs::write(&path, &single.stdout).expect("write");
+    let e = fails(&[path]);
+    assert!(e.contains("not a shard result") && e.contains("--shard I/N"), "{e}");
+
+    // The request's layout does not change its hash: the same request pretty or compact is
+    // the same batch.
+    let compact = dir.path().join("compact.json");
+    std::fs::write(&compact, serde_json::to_vec(&monte_carlo_batch()).expect("ser")).expect("write");
+    let (c, _) = run_shards(&other_dir, &compact, 3, false);
+    cli(merge_args(&[jsons[0].clone(), c[1].clone(), jsons[2].clone()])).expect_code(0);
+}
+
+#[test]
+fn simulate_refuses_a_shard_outside_0_to_n_minus_1_or_more_shards_than_runs() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let req = write_json(dir.path(), "request.json", &monte_carlo_batch());
+    for (shard, says) in [("3/3", "I = 3 is not below N = 3"), ("1", "I/N"), ("0/0", "at least 1"), ("0/11", "N ≤ 10")]
+    {
+        let r = cli([OsStr::new("simulate"), req.as_os_str(), OsStr::new("--shard"), OsStr::new(shard)]);
+        r.expect_code(1).expect_empty_stdout();
+        assert!(r.stderr.contains(says), "--shard {shard}: {}", r.stderr);
+    }
+}
+
+#[test]
+fn merge_with_recordings_writes_one_recording_of_every_recorded_run() {
+    use rerun::external::re_log_encoding::DecoderApp;
+    use rerun::log::{Chunk, LogMsg};
+    fn entities(path: &Path) -> (std::collections::BTreeMap<String, usize>, Vec<String>) {
+        let bytes = std::fs::read(path).expect("read the recording");
+        let (mut rows, mut ids) = (std::collections::BTreeMap::new(), Vec::new());
+        for msg in DecoderApp::decode_lazy(BufReader::new(&bytes[..])) {
+            match msg.expect("decodable message") {
+                LogMsg::ArrowMsg(_, arrow) => {
+                    let c = Chunk::from_arrow_msg(&arrow).expect("chunk");
+                    if !c.entity_path().is_reserved() {
+                        *rows.entry(c.entity_path().to_string()).or_insert(0) += c.num_rows();
+                    }
+                }
+                LogMsg::SetStoreInfo(info) => ids.push(info.info.store_id.recording_id().to_string()),
+                LogMsg::BlueprintActivationCommand(_) => {}
+            }
+        }
+        (rows, ids)
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let req = write_json(dir.path(), "request.json", &monte_carlo_batch());
+    let single_rrd = dir.path().join("single.rrd");
+    let merged_rrd = dir.path().join("merged.rrd");
+    let single = cli([OsStr::new("simulate"), req.as_os_str(), OsStr::new("--out"), single_rrd.as_os_str()]);
+    single.expect_code(0);
+    let (jsons, rrds) = run_shards(dir.path(), &req, 3, true);
+    let mut args = merge_args(&jsons);
+    args.push("--rrd".into());
+    args.extend(rrds.iter().rev().map(|p| p.clone().into_os_string()));
+    args.extend(["--out".into(), merged_rrd.clone().into_os_string()]);
+    let merged = cli(&args);
+    merged.expect_code(0);
+    // The JSON is the single run's but for `recording`.
+    let (mut a, mut b) = (single.json(), merged.json());
+    assert_eq!(b["recording"], merged_rrd.display().to_string());
+    a["recording"] = Value::Null;
+    b["recording"] = Value::Null;
+    assert_eq!(without_timings(&a), without_timings(&b));
+    // The merged recording holds every entity of the single run's with as many rows (every
+    // run's series, the design and one summary), under one recording id: the request's hash.
+    let (want, _) = entities(&single_rrd);
+    let (got, ids) = entities(&merged_rrd);
+    assert_eq!(got, want);
+    for i in 0..10 {
+        assert!(got.contains_key(&format!("/runs/{i}/x")), "/runs/{i}/x: {got:?}");
+    }
+    let sha = b.get("shard").cloned();
+    assert!(sha.is_none(), "no shard header in the merge");
+    let shard0: Value = serde_json::from_slice(&std::fs::read(&jsons[0]).expect("read")).expect("json");
+    assert_eq!(ids, vec![shard0["shard"]["request_sha256"].as_str().expect("sha").to_owned()]);
+
+    // A recording missing, or one of another shard set, is refused before anything is written.
+    let mut args = merge_args(&jsons);
+    args.push("--rrd".into());
+    args.extend(rrds[..2].iter().map(|p| p.clone().into_os_string()));
+    let none = dir.path().join("none.rrd");
+    args.extend(["--out".into(), none.clone().into_os_string()]);
+    let r = cli(&args);
+    r.expect_code(1).expect_empty_stdout();
+    assert!(r.stderr.contains("shards [2] of 3 are missing"), "{}", r.stderr);
+    assert!(!none.exists());
+    let mut args = merge_args(&jsons);
+    args.push("--rrd".into());
+    args.extend([rrds[0].clone(), rrds[1].clone(), single_rrd.clone()].map(|p| p.into_os_string()));
+    args.extend(["--out".into(), none.clone().into_os_string()]);
+    let r = cli(&args);
+    r.expect_code(1).expect_empty_stdout();
+    assert!(r.stderr.contains("is not a shard of this batch"), "{}", r.stderr);
+    assert!(!none.exists());
+}
+
+#[test]
+fn slurm_prints_an_array_script_of_n_shards_with_a_dependent_merge() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let req = write_json(dir.path(), "request.json", &monte_carlo_batch());
+    let r = cli([
+        OsStr::new("slurm"),
+        req.as_os_str(),
+        OsStr::new("--shards"),
+        OsStr::new("3"),
+        OsStr::new("--workdir"),
+        dir.path().as_os_str(),
+    ]);
+    r.expect_code(0);
+    let s = String::from_utf8(r.stdout.clone()).expect("UTF-8");
+    assert!(s.lines().any(|l| l == "#SBATCH --array=0-2"), "{s}");
+    assert!(s.contains("--shard \"$I/3\""), "{s}");
+    assert!(s.contains("--dependency=\"afterok:${SLURM_ARRAY_JOB_ID}\""), "{s}");
+    // 11 shards of 10 runs: refused.
+    let r = cli([OsStr::new("slurm"), req.as_os_str(), OsStr::new("--shards"), OsStr::new("11")]);
+    r.expect_code(1).expect_empty_stdout();
+    assert!(r.stderr.contains("1 to 10 shards"), "{}", r.stderr);
+}
+
+// ---------------------------------------------------------------------------------------
 // serve
 
 #[test]

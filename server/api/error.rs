@@ -24,6 +24,7 @@
 //! | [`ApiError::Busy`] | 503 | no CPU slot became free in time |
 //! | [`ApiError::Timeout`] | 503 | the request time limit passed |
 //! | [`ApiError::Internal`] | 500 | a genuine fault of the server (a panic in a worker, a disk error) |
+//! | [`ApiError::Cluster`] | 502 | `serve --executor slurm`: Slurm refused the job, a task or the merge failed, or it timed out (a job's stored problem) |
 //!
 //! Input never reaches `Internal`: every rejection of input maps to a 4xx above.
 
@@ -129,6 +130,12 @@ pub enum ApiError {
     /// log line ([`ApiError::problem`]), never the internal message.
     #[error("internal error: {0}")]
     Internal(String),
+    /// The cluster a job was sent to (`serve --executor slurm`) did not return its result.
+    #[error("{detail}")]
+    Cluster {
+        /// What Slurm said (job id, state, log file).
+        detail: String,
+    },
 }
 
 impl ApiError {
@@ -157,6 +164,7 @@ impl ApiError {
             ApiError::TooManyJobs { .. } => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Busy | ApiError::Timeout { .. } => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+            ApiError::Cluster { .. } => StatusCode::BAD_GATEWAY,
         }
     }
 
@@ -175,6 +183,7 @@ impl ApiError {
             ApiError::Busy => ("busy", "Server busy"),
             ApiError::Timeout { .. } => ("timeout", "Request time limit exceeded"),
             ApiError::Internal(_) => ("internal", "Internal server error"),
+            ApiError::Cluster { .. } => ("cluster", "The cluster did not return the result"),
         }
     }
 
@@ -269,6 +278,13 @@ impl From<crate::lmi::SettingsError> for ApiError {
     fn from(e: crate::lmi::SettingsError) -> Self {
         let message = e.to_string();
         ApiError::invalid(e.field, message)
+    }
+}
+
+/// A batch that did not come back from Slurm (`serve --executor slurm`).
+impl From<crate::slurm::SlurmRunError> for ApiError {
+    fn from(e: crate::slurm::SlurmRunError) -> Self {
+        ApiError::Cluster { detail: format!("the batch did not come back from Slurm: {e}") }
     }
 }
 

@@ -160,6 +160,19 @@ pub struct ServeConfig {
     pub limits: Limits,
     /// Token files and `--allow-anonymous` ([`auth`]). Default: none.
     pub access: AccessSetup,
+    /// Where jobs run (`serve --executor`). Default: on this machine.
+    pub executor: Executor,
+}
+
+/// Where `POST /api/jobs` runs a batch (`serve --executor local|slurm`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum Executor {
+    /// On this machine, in the batch pool.
+    #[default]
+    Local,
+    /// As a Slurm job array submitted with `sbatch` from `DATA_DIR/slurm/{job id}`, merged on
+    /// the cluster ([`crate::slurm::run_on_slurm`]).
+    Slurm(crate::slurm::SlurmExecutor),
 }
 
 impl Default for ServeConfig {
@@ -170,6 +183,7 @@ impl Default for ServeConfig {
             web_dir: default_web_dir(),
             limits: Limits::default(),
             access: AccessSetup::default(),
+            executor: Executor::Local,
         }
     }
 }
@@ -206,6 +220,8 @@ struct Inner {
     web_dir: PathBuf,
     access: Access,
     store: crate::store::Store,
+    data_dir: PathBuf,
+    executor: Executor,
     started: Instant,
     /// `DATA_DIR/studio.lock`, locked for as long as this studio runs (see
     /// [`AppState::with_access`]); the lock goes with the file handle.
@@ -282,6 +298,8 @@ impl AppState {
             web_dir: web_dir.into(),
             access,
             store,
+            data_dir,
+            executor: Executor::Local,
             started: Instant::now(),
             _data_lock: data_lock,
         })))
@@ -289,7 +307,28 @@ impl AppState {
 
     /// From a [`ServeConfig`], under the access rule `access` (see [`Access::decide`]).
     pub fn from_config(config: &ServeConfig, access: Access) -> std::io::Result<Self> {
-        Self::with_access(&config.data_dir, &config.web_dir, config.limits.clone(), access)
+        Ok(Self::with_access(&config.data_dir, &config.web_dir, config.limits.clone(), access)?
+            .with_executor(config.executor.clone()))
+    }
+
+    /// This state with jobs run by `executor`; to be called on a new state (before it is
+    /// shared: a shared state keeps its executor).
+    pub fn with_executor(mut self, executor: Executor) -> Self {
+        match Arc::get_mut(&mut self.0) {
+            Some(inner) => inner.executor = executor,
+            None => tracing::error!("with_executor on a shared state: the executor is unchanged"),
+        }
+        self
+    }
+
+    /// Where jobs run.
+    pub fn executor(&self) -> &Executor {
+        &self.0.executor
+    }
+
+    /// The data directory.
+    pub fn data_dir(&self) -> &std::path::Path {
+        &self.0.data_dir
     }
 
     /// The store (`DATA_DIR/studio.db`).

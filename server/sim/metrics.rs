@@ -41,14 +41,14 @@
 //! the assumed value was exceeded) and is marked `outside_theory`: the bound ‖e‖ ≤ η may still
 //! hold (`max_e_over_eta` says whether it did), but the proof no longer covers the run.
 
-use serde::Serialize;
+use serde::{Deserialize, Deserializer, Serialize};
 
 use super::model::Model;
 use super::request::SimulationSpec;
 use crate::gains::Case;
 
 /// One of the proofs' assumptions on a trajectory (module doc).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Assumption {
     /// ‖e_d‖ ≤ β‖e‖.
@@ -104,15 +104,18 @@ impl Assumption {
 }
 
 /// A run that breaks one of the proofs' assumptions (module doc).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AssumptionViolation {
     /// Which.
     pub assumption: Assumption,
     /// The constant the design assumed (β, ε, γ or e0).
+    #[serde(deserialize_with = "nan_if_null")]
     pub assumed: f64,
     /// The largest value observed in the run (max ratio, max ‖z‖, or ‖e(0)‖).
+    #[serde(deserialize_with = "nan_if_null")]
     pub observed: f64,
     /// The first step point at which `observed` went past `assumed` (s).
+    #[serde(deserialize_with = "nan_if_null")]
     pub first_t: f64,
 }
 
@@ -136,34 +139,45 @@ impl AssumptionViolation {
     }
 }
 
+/// A non-optional number read back from a result's JSON: `null` (how serde_json writes NaN
+/// and ±∞) becomes NaN.
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// Relative slack before a value counts as past its assumed bound (rounding, not physics).
 const VIOLATION_SLACK: f64 = 1e-12;
 
 /// Razumikhin-type ratios observed along the run (SPEC §4).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Razumikhin {
     /// max ‖e_d‖/‖e‖.
     pub max_ed_over_e: Option<f64>,
     /// β assumed by the design.
+    #[serde(deserialize_with = "nan_if_null")]
     pub beta: f64,
     /// max ‖z_d‖/‖z‖.
     pub max_zd_over_z: Option<f64>,
     /// ε assumed by the design.
+    #[serde(deserialize_with = "nan_if_null")]
     pub epsilon: f64,
 }
 
 /// The metrics of one run (definitions in the module doc).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunMetrics {
     /// ‖σ(0)‖.
+    #[serde(deserialize_with = "nan_if_null")]
     pub sigma0_norm: f64,
     /// The reaching band on ‖σ‖.
+    #[serde(deserialize_with = "nan_if_null")]
     pub band: f64,
     /// First entry into (and stay in) the band.
     pub reaching_time: Option<f64>,
     /// ‖σ(0)‖/α.
     pub reaching_time_bound: Option<f64>,
     /// 2·max(h, Ts).
+    #[serde(deserialize_with = "nan_if_null")]
     pub reaching_allowance: f64,
     /// reaching_time ≤ bound + allowance.
     pub reached_within_bound: Option<bool>,
@@ -176,26 +190,35 @@ pub struct RunMetrics {
     /// max ‖z‖.
     pub max_z_norm: Option<f64>,
     /// γ assumed by the design.
+    #[serde(deserialize_with = "nan_if_null")]
     pub gamma: f64,
     /// ‖x(T)‖.
+    #[serde(deserialize_with = "nan_if_null")]
     pub final_x_norm: f64,
     /// max ‖x‖ / ‖x(0)‖.
     pub peak_ratio: Option<f64>,
     /// 2 % settling time of ‖x‖ (relative to ‖x(0)‖).
     pub settling_time: Option<f64>,
     /// max ‖u‖.
+    #[serde(deserialize_with = "nan_if_null")]
     pub peak_u: f64,
     /// ∫‖u‖² dt.
+    #[serde(deserialize_with = "nan_if_null")]
     pub control_energy: f64,
     /// Total variation of u per second.
+    #[serde(deserialize_with = "nan_if_null")]
     pub chattering_index: f64,
     /// max ‖Σ‖.
+    #[serde(deserialize_with = "nan_if_null")]
     pub max_uncertainty_norm: f64,
     /// max ‖Σd‖.
+    #[serde(deserialize_with = "nan_if_null")]
     pub max_delayed_uncertainty_norm: f64,
     /// max ‖ζ‖/bound.
+    #[serde(deserialize_with = "nan_if_null")]
     pub max_disturbance_ratio: f64,
     /// sup |d'|.
+    #[serde(deserialize_with = "nan_if_null")]
     pub delay_rate_bound: f64,
     /// Delayed values extrapolated (d < h).
     pub extrapolated_delay_lookups: u64,

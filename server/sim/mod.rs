@@ -60,7 +60,7 @@ pub use batch::{BatchProgress, BatchResult};
 pub use metrics::{Assumption, AssumptionViolation, RunMetrics};
 pub use request::{ControllerKind, SimulationDto, SimulationSpec};
 pub use scenario::{DelayProfile, DisturbanceKind, UncertaintyKind};
-pub use summary::{Summary, ViolationCounts};
+pub use summary::{RunDigest, RunFacts, Summary, ViolationCounts};
 pub use trace::{RecordedRun, RunResult};
 
 /// A simulate request as JSON: the design request's fields plus `simulation`, read by one
@@ -268,7 +268,20 @@ impl Prepared {
 
     /// Run the batch on the current rayon pool.
     pub fn run(&self, progress: &(dyn Fn(BatchProgress) + Sync)) -> SimulationOutcome {
-        let (batch, recorded) = batch::run_batch(&self.model, &self.spec, &self.plans, &self.batch_reasons, progress);
+        self.run_runs(0..self.plans.len(), progress)
+    }
+
+    /// Run only the runs whose batch index is in `runs` (a shard, `crate::shard`), with their
+    /// batch indices, seeds and streams: each is the same bits as in the whole batch. The
+    /// summary and theory note are of these runs only. An empty or out-of-range `runs` runs
+    /// nothing.
+    pub fn run_runs(
+        &self,
+        runs: std::ops::Range<usize>,
+        progress: &(dyn Fn(BatchProgress) + Sync),
+    ) -> SimulationOutcome {
+        let plans = self.plans.get(runs).unwrap_or(&[]);
+        let (batch, recorded) = batch::run_batch(&self.model, &self.spec, plans, &self.batch_reasons, progress);
         let s = &self.spec;
         let mut warnings = self.warnings.clone();
         warnings.extend(self.batch_reasons.iter().cloned());
@@ -308,13 +321,17 @@ impl Prepared {
 /// anyway, and that the proof no longer covers them) and what to change; last, runs outside for
 /// a batch-wide reason (an invalid design run anyway, η ≡ 0).
 pub fn theory_note(batch: &BatchResult) -> Option<String> {
-    let runs = &batch.runs;
+    theory_note_of(&batch.runs)
+}
+
+/// [`theory_note`] of any runs the summary can read (a batch's, or a merge's digests).
+pub fn theory_note_of<R: RunFacts>(runs: &[R]) -> Option<String> {
     let n = runs.len();
     let mut parts = Vec::new();
     let mut remedies = Vec::new();
     for a in [Assumption::E0, Assumption::Beta, Assumption::Epsilon, Assumption::Gamma] {
         let hits: Vec<&AssumptionViolation> =
-            runs.iter().flat_map(|r| &r.assumption_violations).filter(|v| v.assumption == a).collect();
+            runs.iter().flat_map(|r| r.assumption_violations()).filter(|v| v.assumption == a).collect();
         let Some(worst) = hits.iter().map(|v| v.observed).reduce(f64::max) else { continue };
         let assumed = hits[0].assumed;
         let first_t = hits.iter().map(|v| v.first_t).fold(f64::INFINITY, f64::min);
@@ -337,8 +354,8 @@ pub fn theory_note(batch: &BatchResult) -> Option<String> {
     }
     let mut out = Vec::new();
     if !parts.is_empty() {
-        let broken: Vec<&RunResult> = runs.iter().filter(|r| !r.assumption_violations.is_empty()).collect();
-        let held = match broken.iter().filter_map(|r| r.metrics.max_e_over_eta).reduce(f64::max) {
+        let broken: Vec<&R> = runs.iter().filter(|r| !r.assumption_violations().is_empty()).collect();
+        let held = match broken.iter().filter_map(|r| r.metrics().max_e_over_eta).reduce(f64::max) {
             Some(q) if q <= 1.0 => format!("‖e‖ ≤ η held in them anyway, max ‖e‖/η = {q:.3}"),
             Some(q) => format!("and ‖e‖ ≤ η failed in them, max ‖e‖/η = {q:.3}"),
             None => "‖e‖/η was not measured".into(),
@@ -349,13 +366,13 @@ pub fn theory_note(batch: &BatchResult) -> Option<String> {
             remedies.join(", or ")
         ));
     }
-    let others: Vec<&RunResult> = runs
+    let others: Vec<&R> = runs
         .iter()
-        .filter(|r| r.outside_theory && r.outside_theory_reasons.len() > r.assumption_violations.len())
+        .filter(|r| r.outside_theory() && r.outside_theory_reasons().len() > r.assumption_violations().len())
         .collect();
     if let Some(first) = others.first() {
         // The batch-wide reasons come first in every run's list.
-        let reason = first.outside_theory_reasons.first().cloned().unwrap_or_default();
+        let reason = first.outside_theory_reasons().first().cloned().unwrap_or_default();
         out.push(format!("{} of {n} runs are outside the theory: {reason}", others.len()));
     }
     (!out.is_empty()).then(|| out.join("; ") + ".")

@@ -106,6 +106,51 @@ pub(super) fn run_simulation(
     Ok(SimulationDoc { text, recording_id: id.to_string(), valid: outcome.design.as_ref().map(|d| d.valid), summary })
 }
 
+/// The result document of a batch merged on Slurm ([`crate::slurm::run_on_slurm`]), as
+/// [`run_simulation`] builds it for a local batch: the merged recording stored (owned by the
+/// job), `recording` its URL, `recording_id` added, traces kept for the first
+/// [`Limits::max_traced_runs`] runs only.
+pub(super) fn slurm_doc(state: &AppState, out: &crate::slurm::SlurmOutput) -> Result<SimulationDoc, ApiError> {
+    let bytes = std::fs::read(&out.recording)
+        .map_err(|e| ApiError::Cluster { detail: format!("the merged recording {}: {e}", out.recording.display()) })?;
+    let id = state.recordings().store_bytes(true, &bytes).map_err(|e| ApiError::Internal(e.to_string()))?;
+    drop(bytes);
+    let mut v: Value = serde_json::from_str(&out.result_json).map_err(|e| ApiError::Cluster {
+        detail: format!("the merged result of Slurm job {} is not JSON: {e}", out.array_job),
+    })?;
+    let keep = state.limits().max_traced_runs;
+    let total = v["runs"].as_array().map_or(0, Vec::len);
+    if total > keep {
+        if let Some(runs) = v["runs"].as_array_mut() {
+            for run in runs.iter_mut().skip(keep) {
+                let stride = run["traces"]["stride"].clone();
+                run["traces"] =
+                    json!({"stride": stride, "t": [], "x": [], "sigma": [], "u": [], "e_norm": [], "eta": []});
+            }
+        }
+        if let Some(w) = v["warnings"].as_array_mut() {
+            w.push(json!(format!(
+                "traces are included for the first {keep} of {total} runs only (every run's metrics are; the recording has the first simulation.record_runs runs)"
+            )));
+        }
+    }
+    v["recording"] = json!(format!("/api/recordings/{id}"));
+    let sm = &v["summary"];
+    let summary = json!({
+        "runs": sm["runs"],
+        "diverged": sm["diverged"],
+        "outside_theory": sm["outside_theory"],
+        "reached_fraction": sm["reached_fraction"],
+    });
+    let valid = v["design"]["valid"].as_bool();
+    let mut text =
+        serde_json::to_string(&v).map_err(|e| ApiError::Internal(format!("cannot serialise the result: {e}")))?;
+    if text.starts_with('{') {
+        text.insert_str(1, &format!("\"recording_id\":\"{id}\","));
+    }
+    Ok(SimulationDoc { text, recording_id: id.to_string(), valid, summary })
+}
+
 /// With a token in force, a result document's recording also gets a short-lived signed link
 /// (`recording_signed_url`, to its `.rrd` path, [`crate::api::auth::Access::sign`]) and so does the
 /// viewer's page (`viewer_signed_url`), made fresh for each response: the
@@ -165,26 +210,53 @@ pub(super) fn submit_job(state: &AppState, req: SimulateRequest, body: &str) -> 
     }
     let st = state.clone();
     let runner = job.clone();
+    let body = body.to_owned();
     tokio::spawn(async move {
-        let permit = match st.cpu().acquire_owned().await {
-            Ok(p) => p,
-            Err(_) => {
-                fail_job(&st, &runner, &ApiError::Internal("the CPU semaphore was closed".into()));
-                return;
+        let result = match st.executor().clone() {
+            crate::api::Executor::Local => {
+                let permit = match st.cpu().acquire_owned().await {
+                    Ok(p) => p,
+                    Err(_) => {
+                        fail_job(&st, &runner, &ApiError::Internal("the CPU semaphore was closed".into()));
+                        return;
+                    }
+                };
+                runner.set_running();
+                if let Err(e) = st.store().set_running(runner.id()) {
+                    tracing::warn!(job = runner.id(), error = %e, "cannot record that the job runs");
+                }
+                let worker = runner.clone();
+                let st2 = st.clone();
+                tokio::task::spawn_blocking(move || {
+                    let _permit = permit;
+                    let report = |p: BatchProgress| worker.set_progress(p.done_runs);
+                    st2.in_batch_pool(|| run_simulation(&st2, true, &req, &report))
+                })
+                .await
+            }
+            // The cluster does the work: no CPU slot here, only a thread that waits for it.
+            crate::api::Executor::Slurm(exec) => {
+                runner.set_running();
+                if let Err(e) = st.store().set_running(runner.id()) {
+                    tracing::warn!(job = runner.id(), error = %e, "cannot record that the job runs");
+                }
+                let worker = runner.clone();
+                let st2 = st.clone();
+                let total = req.simulation.total_runs();
+                tokio::task::spawn_blocking(move || {
+                    let dir = st2.data_dir().join("slurm").join(worker.id());
+                    let out = crate::slurm::run_on_slurm(&exec, &body, total, &dir, &|done| worker.set_progress(done))?;
+                    let doc = slurm_doc(&st2, &out)?;
+                    // The shards, the logs and the merged files are in the job's result and
+                    // recording now; a failed job's directory is kept for its logs.
+                    if let Err(e) = std::fs::remove_dir_all(&dir) {
+                        tracing::warn!(job = worker.id(), error = %e, "cannot remove the Slurm work directory");
+                    }
+                    Ok::<SimulationDoc, ApiError>(doc)
+                })
+                .await
             }
         };
-        runner.set_running();
-        if let Err(e) = st.store().set_running(runner.id()) {
-            tracing::warn!(job = runner.id(), error = %e, "cannot record that the job runs");
-        }
-        let worker = runner.clone();
-        let st2 = st.clone();
-        let result = tokio::task::spawn_blocking(move || {
-            let _permit = permit;
-            let report = |p: BatchProgress| worker.set_progress(p.done_runs);
-            st2.in_batch_pool(|| run_simulation(&st2, true, &req, &report))
-        })
-        .await;
         match result {
             Ok(Ok(doc)) => {
                 // A result can be megabytes: written off the async workers.
