@@ -6,8 +6,9 @@
 //! point), no recorded runs. It is run once on one machine (the reference) and as N = 10 and
 //! N = 50 shards; `merge` of the shards is then timed (best of 5) and its peak resident set
 //! (`ru_maxrss` of the merge process, from `wait4`) read, beside the shard files' total and
-//! largest sizes, and the one-machine `simulate`'s own peak. The merge's stdout must equal the
-//! one-machine stdout byte for byte. `FTSMC_BENCH_QUICK=1`: 10³ runs, one repetition.
+//! largest sizes, and the one-machine `simulate`'s own peak (this process stays small, see
+//! [`digest_from_runs`]). The merge's stdout must equal the
+//! one-machine stdout byte for byte from `"runs"` on. `FTSMC_BENCH_QUICK=1`: 10³ runs, one repetition.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -38,6 +39,38 @@ fn run(args: &[&std::ffi::OsStr], out: &Path) -> (f64, i64) {
     (secs, usage.ru_maxrss)
 }
 
+/// SHA-256 of the result file from `"runs": [` on (the design before it carries wall-clock
+/// timings that differ between any two runs), read in pieces: this process must stay small,
+/// because a child's `ru_maxrss` starts at its parent's peak (Linux keeps the peak of the
+/// address space a process replaces at exec).
+fn digest_from_runs(path: &Path) -> Vec<u8> {
+    use sha2::{Digest, Sha256};
+    use std::io::Read;
+    let mark = b"\n  \"runs\": [";
+    let mut f = std::fs::File::open(path).expect("open the result");
+    let mut head = vec![0u8; 1 << 20];
+    let mut len = 0;
+    while len < head.len() {
+        let k = f.read(&mut head[len..]).expect("read");
+        if k == 0 {
+            break;
+        }
+        len += k;
+    }
+    let at = head[..len].windows(mark.len()).position(|w| w == mark).expect("runs within the first MiB");
+    let mut h = Sha256::new();
+    h.update(&head[at..len]);
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let k = f.read(&mut buf).expect("read");
+        if k == 0 {
+            break;
+        }
+        h.update(&buf[..k]);
+    }
+    h.finalize().to_vec()
+}
+
 fn main() {
     let quick = std::env::var_os("FTSMC_BENCH_QUICK").is_some();
     let runs: usize = if quick { 1_000 } else { 10_000 };
@@ -56,13 +89,16 @@ fn main() {
     let req = dir.path().join("request.json");
     std::fs::write(&req, serde_json::to_vec_pretty(&v).expect("ser")).expect("write");
 
+    // The floor: the binary doing nothing (its code, its allocator, this process's share).
+    let (_, idle_kib) = run(&["--version".as_ref()], &dir.path().join("version.txt"));
     let single = dir.path().join("single.json");
     let (single_secs, single_kib) = run(&["simulate".as_ref(), req.as_os_str()], &single);
-    let single_bytes = std::fs::read(&single).expect("read");
+    let single_digest = digest_from_runs(&single);
     println!(
-        "merge bench: {runs} metrics-only runs; one machine: simulate {single_secs:.2} s, peak RSS {:.1} MiB, result {:.1} MiB",
+        "merge bench: {runs} metrics-only runs; `ftsmc-studio --version` peak RSS {:.1} MiB; one machine: simulate {single_secs:.2} s, peak RSS {:.1} MiB, result {:.1} MiB",
+        idle_kib as f64 / 1024.0,
         single_kib as f64 / 1024.0,
-        single_bytes.len() as f64 / 1048576.0
+        std::fs::metadata(&single).expect("stat").len() as f64 / 1048576.0
     );
     println!("| shards | shard files (total / largest) | merge (best of {reps}) | merge peak RSS | = one machine |");
     println!("|---|---|---|---|---|");
@@ -84,7 +120,7 @@ fn main() {
             best = best.min(secs);
             peak = peak.max(kib);
         }
-        let same = std::fs::read(&merged).expect("read") == single_bytes;
+        let same = digest_from_runs(&merged) == single_digest;
         assert!(same, "the merge of {n} shards differs from the one-machine result");
         println!(
             "| {n} | {:.1} MiB / {:.2} MiB | {:.3} s | {:.1} MiB | {} |",
@@ -92,7 +128,7 @@ fn main() {
             sizes.iter().copied().max().unwrap_or(0) as f64 / 1048576.0,
             best,
             peak as f64 / 1024.0,
-            if same { "byte for byte" } else { "DIFFERS" }
+            if same { "byte for byte from runs on" } else { "DIFFERS" }
         );
     }
 }

@@ -280,8 +280,18 @@ pub struct MergeReport {
     pub non_finite_runs: Vec<usize>,
 }
 
-fn read(path: &Path) -> Result<String, ShardError> {
-    std::fs::read_to_string(path).map_err(|source| ShardError::Io { path: path.display().to_string(), source })
+/// Read `path` into `buf` (emptied first): one buffer serves every shard file, so the text of
+/// the shards never piles up in the heap between the runs' digests.
+fn read_into(path: &Path, buf: &mut String) -> Result<(), ShardError> {
+    use std::io::Read;
+    buf.clear();
+    let io = |source| ShardError::Io { path: path.display().to_string(), source };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    if let Ok(m) = f.metadata() {
+        buf.reserve(usize::try_from(m.len()).unwrap_or(0));
+    }
+    f.read_to_string(buf).map_err(io)?;
+    Ok(())
 }
 
 fn parse<'a>(path: &Path, text: &'a str) -> Result<ShardFile<'a>, ShardError> {
@@ -363,8 +373,9 @@ pub fn merge<W: Write + ?Sized>(
     let mut headers = Vec::with_capacity(paths.len());
     let mut digests_of: Vec<Vec<RunDigest>> = Vec::with_capacity(paths.len());
     let mut head: Option<(String, String, Vec<String>)> = None;
+    let mut text = String::new();
     for path in paths {
-        let text = read(path)?;
+        read_into(path, &mut text)?;
         let file = parse(path, &text)?;
         let mut digests = Vec::with_capacity(file.runs.len());
         for raw in &file.runs {
@@ -434,7 +445,7 @@ pub fn merge<W: Write + ?Sized>(
     let mut first = true;
     for &k in &order {
         let path = &paths[k];
-        let text = read(path)?;
+        read_into(path, &mut text)?;
         let file = parse(path, &text)?;
         if file.shard != headers[k] || file.runs.len() != shard_range(h0.total_runs, headers[k].index, h0.count).len() {
             return Err(ShardError::Changed { path: path.display().to_string() });
