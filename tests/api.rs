@@ -749,6 +749,51 @@ async fn a_job_whose_design_is_invalid_fails_with_a_problem() {
     assert_eq!(last.2["error"], status["error"]);
 }
 
+/// `serve --executor slurm` where Slurm refuses the job (no `sbatch`, no cluster configured,
+/// or — with a cluster up — a partition that does not exist): the job fails with a 502
+/// `cluster` problem naming the command, and its work directory keeps the request as posted
+/// and the script, whose array has one task per run when the batch has fewer runs than
+/// `--slurm-shards` (the real cluster is exercised by `.ci/check_slurm.sh`).
+#[tokio::test]
+async fn a_slurm_job_that_slurm_refuses_fails_with_a_cluster_problem_and_keeps_its_script() {
+    let dir = tempfile::tempdir().unwrap();
+    let web = concat!(env!("CARGO_MANIFEST_DIR"), "/web");
+    let exec = ftsmc_studio::slurm::SlurmExecutor {
+        shards: 4,
+        partition: Some("no_such_partition_ftsmc_test".into()),
+        ..Default::default()
+    };
+    let state = AppState::new(dir.path(), web, Limits::default()).unwrap().with_executor(api::Executor::Slurm(exec));
+    let app = api::router(state);
+    let mut v = sim_request();
+    v["simulation"]["scenarios"] = json!([{"seed": 1}, {"seed": 2}]);
+    let created = post(&app, "/api/jobs", &v).await;
+    assert_eq!(created.status, 202);
+    let created = created.json();
+    let id = created["id"].as_str().unwrap().to_owned();
+    assert_eq!(created["total_runs"], 2);
+    let mut status = Value::Null;
+    for _ in 0..1200 {
+        status = get(&app, &format!("/api/jobs/{id}")).await.json();
+        if status["state"] == "failed" || status["state"] == "succeeded" {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(status["state"], "failed", "{status}");
+    assert_eq!(status["error"]["status"], 502, "{status}");
+    assert_eq!(status["error"]["type"], "urn:ftsmc-studio:problem:cluster");
+    let detail = status["error"]["detail"].as_str().unwrap();
+    assert!(detail.contains("sbatch") && detail.contains("Slurm"), "{detail}");
+    let work = dir.path().join("slurm").join(&id);
+    let posted: Value = serde_json::from_slice(&std::fs::read(work.join("request.json")).unwrap()).unwrap();
+    assert_eq!(posted, v);
+    let script = std::fs::read_to_string(work.join("job.sh")).unwrap();
+    // 2 runs, 4 shards asked: 2 tasks.
+    assert!(script.lines().any(|l| l == "#SBATCH --array=0-1"), "{script}");
+    assert!(script.lines().any(|l| l == "#SBATCH --partition=no_such_partition_ftsmc_test"), "{script}");
+}
+
 // ------------------------------------------------------------------------------------------
 // Error classes
 

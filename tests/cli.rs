@@ -613,6 +613,20 @@ fn merge_refuses_a_missing_shard_a_duplicate_and_a_shard_of_another_request() {
     let (two, _) = run_shards(&other_dir, &req, 2, false);
     let e = fails(&[jsons[0].clone(), jsons[1].clone(), two[1].clone()]);
     assert!(e.contains("count differs"), "{e}");
+    // A shard of another studio version, or one that lost a run, is refused.
+    let tamper = |name: &str, edit: &dyn Fn(&mut Value)| {
+        let mut v: Value = serde_json::from_slice(&std::fs::read(&jsons[1]).expect("read")).expect("json");
+        edit(&mut v);
+        write_json(dir.path(), name, &v)
+    };
+    let old = tamper("old.json", &|v| v["shard"]["studio_version"] = json!("0.0.1"));
+    let e = fails(&[jsons[0].clone(), old, jsons[2].clone()]);
+    assert!(e.contains("studio_version differs"), "{e}");
+    let short = tamper("short.json", &|v| {
+        v["runs"].as_array_mut().expect("runs").pop();
+    });
+    let e = fails(&[jsons[0].clone(), short, jsons[2].clone()]);
+    assert!(e.contains("should hold runs 4..7") && e.contains("2 runs"), "{e}");
     // A one-machine result is not a shard.
     let single = cli([OsStr::new("simulate"), req.as_os_str()]);
     let path = dir.path().join("single.json");
