@@ -27,6 +27,12 @@
 //!
 //! [`write_rrd`] writes to a temporary file in the target's directory and renames it, so a
 //! reader never sees a half-written recording.
+//!
+//! A shard's recording (`simulate --shard I/N --out`, [`write_rrd_as`]) is the same recording
+//! of the shard's recorded runs, with the recording id `{request_sha256}.shard-{I}-of-{N}`
+//! ([`recording_id_of`] reads it back). [`merge_rrd`] turns the N shard recordings into the
+//! batch's recording by forwarding their chunks as they are decoded, with the merged batch's
+//! `/summary` ([`summary_markdown_of`]) instead of the shards' own.
 
 use std::io::Write;
 use std::path::Path;

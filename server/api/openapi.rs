@@ -193,7 +193,7 @@ fn schemas() -> Value {
     m.insert("Problem".into(), json!({ "type": "object", "description": "RFC 9457 problem details",
             "required": ["type", "title", "status", "detail"],
             "properties": {
-                "type": { "type": "string", "description": "urn:ftsmc-studio:problem:{malformed-json|payload-too-large|unsupported-media-type|invalid-value|not-found|method-not-allowed|too-many-jobs|busy|timeout|internal}" },
+                "type": { "type": "string", "description": "urn:ftsmc-studio:problem:{malformed-json|payload-too-large|unsupported-media-type|invalid-value|not-found|method-not-allowed|too-many-jobs|busy|timeout|internal|cluster}" },
                 "title": { "type": "string" }, "status": { "type": "integer" }, "detail": { "type": "string" },
                 "field": { "type": "string", "description": "JSON path of the offending field, e.g. plant.B" } } }));
     m.insert("Matrix".into(), json!({ "description": "Nested row-major arrays, a MATLAB-style literal such as \"[0 1; -2 -3]\", or a number (1×1)",
