@@ -750,6 +750,81 @@ fn slurm_prints_an_array_script_of_n_shards_with_a_dependent_merge() {
     assert!(r.stderr.contains("1 to 10 shards"), "{}", r.stderr);
 }
 
+/// The script as its tasks run it, without a cluster: `bash job.sh` once per task with the
+/// variables Slurm sets (`SLURM_ARRAY_TASK_ID`, `SLURM_ARRAY_JOB_ID`, `SLURM_CPUS_PER_TASK`)
+/// and a stand-in `sbatch` on PATH that records how task 0 submits the merge; then that
+/// merge's `--wrap` command under `/bin/sh`, as Slurm runs it. The merged result must be the
+/// one-machine result. (A real cluster runs the same script in `.ci/check_slurm.sh`.)
+#[test]
+fn the_slurm_script_runs_as_its_tasks_and_its_dependent_merge() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let req = write_json(dir.path(), "request.json", &monte_carlo_batch());
+    let work = dir.path().join("work");
+    let bin = dir.path().join("bin");
+    let local = dir.path().join("local");
+    for d in [&work, &bin, &local] {
+        std::fs::create_dir(d).expect("mkdir");
+    }
+    let script = dir.path().join("job.sh");
+    cli([
+        OsStr::new("slurm"),
+        req.as_os_str(),
+        OsStr::new("--shards"),
+        OsStr::new("3"),
+        OsStr::new("--workdir"),
+        work.as_os_str(),
+        OsStr::new("--out"),
+        script.as_os_str(),
+    ])
+    .expect_code(0)
+    .expect_empty_stdout();
+    let args_file = dir.path().join("sbatch-args");
+    let sbatch = bin.join("sbatch");
+    std::fs::write(&sbatch, "#!/bin/sh\nprintf '%s\\n' \"$@\" > \"$FAKE_SBATCH_ARGS\"\necho 4242\n").expect("write");
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&sbatch, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    }
+    let path = format!("{}:{}", bin.display(), std::env::var("PATH").unwrap_or_default());
+    for i in 0..3 {
+        let out = Command::new("bash")
+            .arg(&script)
+            .env("PATH", &path)
+            .env("SLURM_ARRAY_TASK_ID", i.to_string())
+            .env("SLURM_ARRAY_JOB_ID", "4241")
+            .env("SLURM_CPUS_PER_TASK", "1")
+            .env("FAKE_SBATCH_ARGS", &args_file)
+            .stdin(Stdio::null())
+            .output()
+            .expect("bash runs");
+        assert!(out.status.success(), "task {i}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let mut names = files_in(&work);
+    names.retain(|n| n != "merge.jobid");
+    assert_eq!(names, ["shard-0.json", "shard-0.rrd", "shard-1.json", "shard-1.rrd", "shard-2.json", "shard-2.rrd"]);
+    assert_eq!(std::fs::read_to_string(work.join("merge.jobid")).expect("merge.jobid").trim(), "4242");
+    // Task 0 submitted the merge after the whole array, and only task 0 did (one record).
+    let args = std::fs::read_to_string(&args_file).expect("sbatch was called");
+    let args: Vec<&str> = args.lines().collect();
+    assert!(args.contains(&"--dependency=afterok:4241"), "{args:?}");
+    assert!(args.contains(&"--kill-on-invalid-dep=yes"), "{args:?}");
+    let wrap = args.iter().find_map(|a| a.strip_prefix("--wrap=")).expect("--wrap");
+    let out = Command::new("/bin/sh").arg("-c").arg(wrap).current_dir(&work).stdin(Stdio::null()).output().expect("sh");
+    assert!(out.status.success(), "the merge: {}", String::from_utf8_lossy(&out.stderr));
+    // The one-machine run, its recording named as the merge names its own.
+    let single = Command::new(BIN)
+        .args([OsStr::new("simulate"), req.as_os_str(), OsStr::new("--out"), OsStr::new("merged.rrd")])
+        .current_dir(&local)
+        .stdin(Stdio::null())
+        .output()
+        .expect("simulate");
+    assert!(single.status.success());
+    let merged = std::fs::read(work.join("merged.json")).expect("merged.json");
+    assert_same_batch(&single.stdout, &merged, "the script's merge");
+    assert!(work.join("merged.rrd").is_file());
+}
+
 // ---------------------------------------------------------------------------------------
 // serve
 
