@@ -6,7 +6,9 @@ Margins are compared relative to the solver's accuracy: clarabel stops at a rela
 feasibility residual of 1e-8, so each margin is only known to about `margin_tol` (1e-8 × the
 data scale, recorded per entry). A margin whose magnitude exceeds 10 × margin_tol on either
 side must agree to 1e-6 relative; a smaller one is noise and is compared by verdict only (the
-script lists those). Bisected delays must agree within two bisection tolerances.
+script lists those). Bisected delays must agree within two bisection tolerances. Every entry is recorded for both
+LMI solvers: the studio's interior-point method (no LAPACK: the two files should agree
+exactly) and clarabel (keys ending in `_clarabel`; its PSD cones use LAPACK).
 Exit 1 with the differences otherwise.
 """
 import json

@@ -6,10 +6,12 @@
 //! (`cargo test --release --test lmi_backends` and the same with `--features openblas`) and
 //! compares the two files (`.ci/compare_lmi.py`): verdicts and the examples' design verdicts
 //! must be identical, margins above the solver's noise floor equal to 1e-6 relative, and
-//! bisected delays within two bisection tolerances.
+//! bisected delays within two bisection tolerances. The studio's own interior-point method
+//! (the default solver) uses no LAPACK, so every entry is recorded a second time solved by
+//! clarabel (keys ending in `_clarabel`), whose PSD cones do.
 
 use ftsmc_studio::design::design;
-use ftsmc_studio::lmi::{self, LmiSettings};
+use ftsmc_studio::lmi::{self, LmiSettings, LmiSolver};
 use ftsmc_studio::request::{DesignRequest, DesignRequestDto};
 use nalgebra::dmatrix;
 use serde_json::{Value, json};
@@ -22,13 +24,25 @@ fn entry(r: &lmi::LmiResult) -> Value {
 
 #[test]
 fn lmi_results_are_recorded_for_backend_comparison() {
-    let s = LmiSettings::default();
     let mut out = serde_json::Map::new();
+    for (solver, suffix) in [(LmiSolver::Ipm, ""), (LmiSolver::Clarabel, "_clarabel")] {
+        record(solver, suffix, &mut out);
+    }
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("artifacts");
+    std::fs::create_dir_all(&dir).expect("artifacts dir");
+    let path = dir.join(format!("lmi-{BACKEND}.json"));
+    std::fs::write(&path, serde_json::to_string_pretty(&Value::Object(out)).expect("json")).expect("write");
+    eprintln!("LMI results for backend {BACKEND} written to {}", path.display());
+}
+
+/// The fixed set of certificates solved by `solver`, keys ending in `suffix`.
+fn record(solver: LmiSolver, suffix: &str, out: &mut serde_json::Map<String, Value>) {
+    let s = LmiSettings::builder().solver(solver).build();
     // e' = −e + b e(t − d): delay-independently stable iff |b| < 1.
     for b in [0.9, 1.1] {
         let r = lmi::observer_lmi(&dmatrix![-1.0], &dmatrix![b], 0.0, &s);
         assert_eq!(r.is_feasible(), b < 1.0, "b = {b}");
-        out.insert(format!("observer_scalar_b{b}"), entry(&r));
+        out.insert(format!("observer_scalar_b{b}{suffix}"), entry(&r));
     }
     let a = dmatrix![-2.0, 0.0; 0.0, -0.9];
     let ad = dmatrix![-1.0, 0.0; -1.0, -1.0];
@@ -36,25 +50,22 @@ fn lmi_results_are_recorded_for_backend_comparison() {
     // Literature value of the Jensen criterion on this benchmark: 4.472 (exact limit 6.17);
     // a certified delay never exceeds the criterion's own boundary.
     assert!(dd.h_max > 4.40 && dd.h_max <= 4.4721, "h* = {}", dd.h_max);
-    out.insert("jensen_benchmark_h_max".into(), json!(dd.h_max));
-    out.insert("jensen_benchmark_tol".into(), json!(dd.tol_secs));
+    out.insert(format!("jensen_benchmark_h_max{suffix}"), json!(dd.h_max));
+    out.insert(format!("jensen_benchmark_tol{suffix}"), json!(dd.tol_secs));
     for e in ftsmc_studio::examples::EXAMPLES {
         let id = e.id;
         let dto: DesignRequestDto = serde_json::from_str(e.json).expect("json");
-        let r = design(&DesignRequest::try_from(dto).expect("request")).expect("design");
-        out.insert(format!("{id}_observer"), entry(&r.observer.lmi));
-        out.insert(format!("{id}_sliding_paper"), entry(&r.sliding.paper));
-        out.insert(format!("{id}_sliding_lk"), entry(&r.sliding.lk_delay_independent));
+        let mut req = DesignRequest::try_from(dto).expect("request");
+        req.lmi.solver = solver;
+        let r = design(&req).expect("design");
+        out.insert(format!("{id}_observer{suffix}"), entry(&r.observer.lmi));
+        out.insert(format!("{id}_sliding_paper{suffix}"), entry(&r.sliding.paper));
+        out.insert(format!("{id}_sliding_lk{suffix}"), entry(&r.sliding.lk_delay_independent));
         let ids: Vec<&str> = r.reasons.iter().map(|f| f.id.as_str()).collect();
-        out.insert(format!("{id}_verdict"), json!({"valid": r.valid, "failed": ids}));
+        out.insert(format!("{id}_verdict{suffix}"), json!({"valid": r.valid, "failed": ids}));
         if let Some(dd) = &r.sliding.delay_dependent {
-            out.insert(format!("{id}_delay_dependent_h_max"), json!(dd.h_max));
-            out.insert(format!("{id}_delay_dependent_tol"), json!(dd.tol_secs));
+            out.insert(format!("{id}_delay_dependent_h_max{suffix}"), json!(dd.h_max));
+            out.insert(format!("{id}_delay_dependent_tol{suffix}"), json!(dd.tol_secs));
         }
     }
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("artifacts");
-    std::fs::create_dir_all(&dir).expect("artifacts dir");
-    let path = dir.join(format!("lmi-{BACKEND}.json"));
-    std::fs::write(&path, serde_json::to_string_pretty(&Value::Object(out)).expect("json")).expect("write");
-    eprintln!("LMI results for backend {BACKEND} written to {}", path.display());
 }
