@@ -273,6 +273,10 @@ fn run_export(format: ExportFormat, file: &PathBuf, out: Option<&std::path::Path
     Ok(ExitCode::SUCCESS)
 }
 
+/// mimalloc instead of glibc's allocator (Cargo.toml says why).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {

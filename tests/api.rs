@@ -1492,9 +1492,17 @@ async fn an_lmi_stopped_by_a_limit_is_undecided_on_every_path() {
     assert_eq!(v["feasible"], Value::Null, "{v}");
     assert_eq!(v["decided"], false, "{v}");
     // The design: the matched example is valid with the default limit; with one iteration per
-    // solve its LMI conditions are undecided, never "infeasible".
+    // solve its LMI conditions are undecided, never "infeasible". (clarabel's first iterate is
+    // not feasible; the interior-point method's iterates are, and after one iteration its
+    // points already pass the independent check here — certified, as the code below allows.)
     let mut req = design_request();
-    req["options"] = json!({"lmi_max_iter": 1, "delay_chart": false, "delay_dependent": false});
+    req["options"] = json!({"lmi_max_iter": 1, "delay_chart": false, "delay_dependent": false, "lmi_solver": "ipm"});
+    let r = post(&s.app, "/api/design", &req).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    for f in r.json()["reasons"].as_array().unwrap() {
+        assert_eq!(f["undecided"], true, "one iteration never decides infeasible: {f}");
+    }
+    req["options"]["lmi_solver"] = json!("clarabel");
     let r = post(&s.app, "/api/design", &req).await;
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
     let d = r.json();

@@ -254,6 +254,7 @@ fn schemas() -> Value {
                 "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "status": { "type": "string", "description": "solved, almost_solved, …, invalid_input" },
                 "feasible": { "type": ["boolean", "null"], "description": "true: certified; false: decided infeasible; null: undecided (a solve stopped by a limit, reduced accuracy, or a disagreeing check)" },
                 "decided": { "type": "boolean" },
+                "solver": { "enum": ["ipm", "clarabel", null], "description": "the solver whose point is reported and checked; null when none ran" },
                 "margin": { "type": ["number", "null"], "description": "t* of the equilibrated program: relative, the same in every unit system" },
                 "margin_tol": opt_num, "certificate_max_eig": opt_num, "certificate_rounding": opt_num,
                 "certificate_agrees": { "type": "boolean" },

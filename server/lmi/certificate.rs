@@ -128,6 +128,11 @@ pub struct LmiResult {
     pub notes: Vec<String>,
     /// Criterion-specific numbers (phi2d, mu1, mu2, tau_d, h, solves, …).
     pub params: BTreeMap<String, f64>,
+    /// The solver whose point is reported and checked (`"ipm"` or `"clarabel"`; null when
+    /// none ran). The interior-point method hands a solve it cannot finish to clarabel, and
+    /// then the notes say why.
+    #[serde(default)]
+    pub solver: Option<super::solve::LmiSolver>,
     /// The problem this result was solved and checked on (not serialised): what the exports
     /// of [`crate::export`] rebuild in CVXPY and YALMIP.
     #[serde(skip)]
@@ -182,6 +187,7 @@ impl LmiResult {
             solve_ms: 0.0,
             notes: vec![note.into()],
             params: BTreeMap::new(),
+            solver: None,
             source: SourceProblem::default(),
         }
     }
@@ -352,6 +358,7 @@ pub fn certify(criterion: &str, p: &LmiProblem, sol: Solution, settings: &LmiSet
         solve_ms: sol.solve_ms,
         notes,
         params: BTreeMap::new(),
+        solver: ran.then_some(sol.solver),
         source: SourceProblem(ran.then(|| Arc::new(p.clone()))),
     }
 }

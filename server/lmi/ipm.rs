@@ -916,6 +916,16 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
     };
     let mut x: Vec<DMatrix<f64>> = fac.z.clone();
     let mut xl: Vec<f64> = sl.iter().map(|v| 1.0 / v).collect();
+    // Scaled so that the t-component of 𝒜(X) is already b_t = 1 (still centred: XS = I/τ).
+    let tau = prog.adjoint(&x, &xl)[prog.t];
+    if tau.is_finite() && tau > 0.0 {
+        for xk in &mut x {
+            *xk /= tau;
+        }
+        for v in &mut xl {
+            *v /= tau;
+        }
+    }
     let nu = (prog.blocks.iter().map(|b| b.dim).sum::<usize>() + prog.lp.len()) as f64;
     let tol = settings.solver_tol;
     let mut b = vec![0.0; prog.m];
