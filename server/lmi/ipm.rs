@@ -75,7 +75,7 @@ use std::time::Instant;
 use faer::Par;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
-use nalgebra::{Cholesky, DMatrix, DVector, DVectorView, DVectorViewMut, Dyn};
+use nalgebra::{Cholesky, DMatrix, Dyn};
 
 use super::model::{LmiProblem, MatKind, ScalarKind, Term, Values};
 use super::solve::{LmiSettings, LmiSolver, LmiStatus, Solution};
@@ -133,14 +133,27 @@ struct Block {
     c: DMatrix<f64>,
     halves: Vec<Half>,
     scalars: Vec<ScalarCoeff>,
-    /// For a small block: the y-columns it involves and `vec(F(e_j))` for each of them
-    /// (N² × columns), so that F(y) and its adjoint are one matrix–vector product each.
-    dense: Option<(Vec<usize>, DMatrix<f64>)>,
+    /// `vec(F(e_j))` of every y-column j the block involves, as sparse columns, so that F(y)
+    /// and its adjoint are one pass over the nonzeros (`None`: too many; the halves then).
+    sparse: Option<SparseMap>,
 }
 
-/// Largest N²·columns for which a block keeps the dense map of [`Block::dense`] (480 kB;
-/// above it the halves are cheaper: at r = 16 a 280 000-entry map made the solve 1.6× slower).
-const DENSE_LIMIT: usize = 60_000;
+/// Largest number of nonzeros for which a block keeps its [`SparseMap`] (16 MB; the
+/// observer LMI (17) at r = 32 has about 1.4·10⁵).
+const SPARSE_LIMIT: usize = 1_000_000;
+
+/// Sparse columns `vec(F(e_j))` of one block (column-major vec of the N×N matrix).
+#[derive(Debug, Clone)]
+struct SparseMap {
+    /// The y-column of each stored column.
+    cols: Vec<usize>,
+    /// Start of column k in `rows`/`vals` (length cols + 1).
+    start: Vec<usize>,
+    /// Index into vec(F) of each nonzero.
+    rows: Vec<usize>,
+    /// Value of each nonzero.
+    vals: Vec<f64>,
+}
 
 /// One linear row `s = rhs − Σ coeff·y_col ≥ 0`.
 #[derive(Debug, Clone)]
@@ -173,9 +186,10 @@ fn offsets(sizes: &[usize]) -> Vec<usize> {
         .collect()
 }
 
-/// The dense map of [`Block::dense`] for a block small enough, built from its halves
-/// (`w U e_α e_βᵀ V` is the outer product of U's column α and V's row β) and scalars.
-fn dense_map(b: &Block, vars: &[VarLayout], limit: usize) -> Option<(Vec<usize>, DMatrix<f64>)> {
+/// The [`SparseMap`] of a block, built from its halves (`w U e_α e_βᵀ V` is the outer product
+/// of U's column α and V's row β) and scalars, one column at a time; `None` above `limit`
+/// nonzeros.
+fn sparse_map(b: &Block, vars: &[VarLayout], limit: usize) -> Option<SparseMap> {
     let n = b.dim;
     let mut cols: Vec<usize> = Vec::new();
     for h in &b.halves {
@@ -185,17 +199,16 @@ fn dense_map(b: &Block, vars: &[VarLayout], limit: usize) -> Option<(Vec<usize>,
     cols.extend(b.scalars.iter().map(|s| s.col));
     cols.sort_unstable();
     cols.dedup();
-    if n * n * cols.len() > limit {
-        return None;
-    }
-    let mut a = DMatrix::<f64>::zeros(n * n, cols.len());
-    let index = |c: usize| cols.binary_search(&c).ok();
-    for h in &b.halves {
-        let v = &vars[h.var];
-        for (k, un) in v.unknowns.iter().enumerate() {
-            let j = index(v.off + k)?;
-            let mut col = a.column_mut(j);
-            for &(a0, b0) in un.positions() {
+    let mut map =
+        SparseMap { cols: Vec::with_capacity(cols.len()), start: vec![0], rows: Vec::new(), vals: Vec::new() };
+    let mut buf = vec![0.0; n * n];
+    for &c in &cols {
+        for h in &b.halves {
+            let v = &vars[h.var];
+            if c < v.off || c >= v.off + v.unknowns.len() {
+                continue;
+            }
+            for &(a0, b0) in v.unknowns[c - v.off].positions() {
                 let (alpha, beta) = if h.transposed { (b0, a0) } else { (a0, b0) };
                 for cc in 0..h.v.ncols() {
                     let vb = h.w * h.v[(beta, cc)];
@@ -204,20 +217,30 @@ fn dense_map(b: &Block, vars: &[VarLayout], limit: usize) -> Option<(Vec<usize>,
                     }
                     let base = (h.col_off + cc) * n + h.row_off;
                     for rr in 0..h.u.nrows() {
-                        col[base + rr] += h.u[(rr, alpha)] * vb;
+                        buf[base + rr] += h.u[(rr, alpha)] * vb;
                     }
                 }
             }
         }
-    }
-    for s in &b.scalars {
-        let j = index(s.col)?;
-        let mut col = a.column_mut(j);
-        for (i, v) in s.c.iter().enumerate() {
-            col[i] += v;
+        for sc in b.scalars.iter().filter(|sc| sc.col == c) {
+            for (i, v) in sc.c.iter().enumerate() {
+                buf[i] += v;
+            }
         }
+        for (i, v) in buf.iter_mut().enumerate() {
+            if *v != 0.0 {
+                map.rows.push(i);
+                map.vals.push(*v);
+                *v = 0.0;
+            }
+        }
+        if map.rows.len() > limit {
+            return None;
+        }
+        map.cols.push(c);
+        map.start.push(map.rows.len());
     }
-    Some((cols, a))
+    Some(map)
 }
 
 /// `m / s` with `s` = ± max |mᵢⱼ|, signed so that the first nonzero entry of the result is
@@ -266,12 +289,12 @@ fn merge_halves(halves: Vec<Half>) -> Vec<Half> {
 impl MarginProgram {
     /// The margin program of `p` (validated by the caller) with the bounds of `settings`.
     pub(crate) fn new(p: &LmiProblem, settings: &LmiSettings) -> Self {
-        Self::with_dense_limit(p, settings, DENSE_LIMIT)
+        Self::with_sparse_limit(p, settings, SPARSE_LIMIT)
     }
 
-    /// [`MarginProgram::new`] with blocks kept dense up to `dense_limit` entries (tests run
-    /// both representations).
-    fn with_dense_limit(p: &LmiProblem, settings: &LmiSettings, dense_limit: usize) -> Self {
+    /// [`MarginProgram::new`] with a block's [`SparseMap`] kept up to `sparse_limit` nonzeros
+    /// (tests run both representations).
+    fn with_sparse_limit(p: &LmiProblem, settings: &LmiSettings, sparse_limit: usize) -> Self {
         let mut vars = Vec::with_capacity(p.mat_vars.len());
         let mut off = 0;
         for info in &p.mat_vars {
@@ -353,7 +376,7 @@ impl MarginProgram {
                 scalars.push(ScalarCoeff { col: scalar_off + sid, c });
             }
             scalars.push(ScalarCoeff { col: t, c: DMatrix::identity(dim, dim) });
-            blocks.push(Block { dim, c: -m0, halves: merge_halves(halves), scalars, dense: None });
+            blocks.push(Block { dim, c: -m0, halves: merge_halves(halves), scalars, sparse: None });
         }
 
         let mut lp = Vec::new();
@@ -376,7 +399,7 @@ impl MarginProgram {
                         c: DMatrix::zeros(k, k),
                         halves: vec![half(-1.0)],
                         scalars: vec![ScalarCoeff { col: t, c: DMatrix::identity(k, k) }],
-                        dense: None,
+                        sparse: None,
                     });
                     // I − P ⪰ 0.
                     blocks.push(Block {
@@ -384,7 +407,7 @@ impl MarginProgram {
                         c: DMatrix::identity(k, k),
                         halves: vec![half(1.0)],
                         scalars: vec![],
-                        dense: None,
+                        sparse: None,
                     });
                 }
                 MatKind::SymmetricPositive => {}
@@ -413,7 +436,7 @@ impl MarginProgram {
         }
         lp.push(LpRow { rhs: 1.0, coeffs: vec![(t, 1.0)] });
         for b in &mut blocks {
-            b.dense = dense_map(b, &vars, dense_limit);
+            b.sparse = sparse_map(b, &vars, sparse_limit);
         }
         let scalar_kinds = p.scalar_vars.iter().map(|s| s.kind).collect();
         Self { m, t, scalar_off, vars, scalar_kinds, blocks, lp }
@@ -444,10 +467,17 @@ impl MarginProgram {
     /// `F_k(y)` of block k, given the matrix variables at y.
     fn apply_block(&self, b: &Block, xs: &[DMatrix<f64>], y: &[f64]) -> DMatrix<f64> {
         let mut out = DMatrix::zeros(b.dim, b.dim);
-        if let Some((cols, a)) = &b.dense {
-            let yk = DVector::from_iterator(cols.len(), cols.iter().map(|&c| y[c]));
-            let mut v = DVectorViewMut::from_slice(out.as_mut_slice(), b.dim * b.dim);
-            v.gemv(1.0, a, &yk, 0.0);
+        if let Some(sp) = &b.sparse {
+            let o = out.as_mut_slice();
+            for (k, &c) in sp.cols.iter().enumerate() {
+                let yc = y[c];
+                if yc == 0.0 {
+                    continue;
+                }
+                for i in sp.start[k]..sp.start[k + 1] {
+                    o[sp.rows[i]] += sp.vals[i] * yc;
+                }
+            }
             return out;
         }
         for h in &b.halves {
@@ -486,12 +516,15 @@ impl MarginProgram {
     /// Add `tr(F_{k,i} G)` for every unknown i to `out` (G any square matrix of the block's
     /// size; `tr(U B V G) = (V G U)[β, α]` for `B = e_α e_βᵀ`).
     fn adjoint_block(&self, b: &Block, g: &DMatrix<f64>, out: &mut [f64]) {
-        if let Some((cols, a)) = &b.dense {
+        if let Some(sp) = &b.sparse {
             // tr(F_j G) = vec(F_j)·vec(G) for a symmetric F_j.
-            let gv = DVectorView::from_slice(g.as_slice(), b.dim * b.dim);
-            let r = a.tr_mul(&gv);
-            for (c, v) in cols.iter().zip(r.iter()) {
-                out[*c] += v;
+            let gs = g.as_slice();
+            for (k, &c) in sp.cols.iter().enumerate() {
+                let mut acc = 0.0;
+                for i in sp.start[k]..sp.start[k + 1] {
+                    acc += sp.vals[i] * gs[sp.rows[i]];
+                }
+                out[c] += acc;
             }
             return;
         }
@@ -1145,13 +1178,13 @@ mod tests {
         p
     }
 
-    /// The program with every block as halves and with every block dense.
+    /// The program with every block as halves only and with every block's sparse map.
     fn both(p: &LmiProblem) -> [MarginProgram; 2] {
         let s = LmiSettings::default();
-        let (halves, dense) =
-            (MarginProgram::with_dense_limit(p, &s, 0), MarginProgram::with_dense_limit(p, &s, usize::MAX));
-        assert!(halves.blocks.iter().all(|b| b.dense.is_none()) && dense.blocks.iter().all(|b| b.dense.is_some()));
-        [halves, dense]
+        let (halves, sparse) =
+            (MarginProgram::with_sparse_limit(p, &s, 0), MarginProgram::with_sparse_limit(p, &s, usize::MAX));
+        assert!(halves.blocks.iter().all(|b| b.sparse.is_none()) && sparse.blocks.iter().all(|b| b.sparse.is_some()));
+        [halves, sparse]
     }
 
     fn unit(m: usize, i: usize) -> Vec<f64> {
@@ -1160,7 +1193,7 @@ mod tests {
         e
     }
 
-    /// In both representations of a block (halves, dense map), F(e_i) of every LMI block
+    /// In both representations of a block (halves, sparse map), F(e_i) of every LMI block
     /// equals the model's own assembly (`BlockLmi::eval`, the
     /// path of the independent check) at the basis value of unknown i, minus the constant.
     #[test]
