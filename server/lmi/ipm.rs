@@ -894,6 +894,28 @@ impl MarginProgram {
         (ap, ad)
     }
 
+    /// Steps for the predictor, whose only use is μ_aff in σ = (μ_aff/μ)³: the largest of
+    /// 1, 0.8, 0.8², … (and below the linear rows' limit) that keeps every block positive
+    /// definite, found by Cholesky attempts — within a factor 0.8 of the exact step, without
+    /// an eigenvalue problem.
+    fn predictor_steps(&self, x: &[DMatrix<f64>], s: &[DMatrix<f64>], xl: &[f64], sl: &[f64], d: &Direction) -> (f64, f64) {
+        let shrink = |start: f64, m: &[DMatrix<f64>], dm: &[DMatrix<f64>]| {
+            let mut a = start.min(1.0);
+            for (mk, dk) in m.iter().zip(dm) {
+                let mut tries = 0;
+                while tries < 60 && Cholesky::new(mk + dk * a).is_none() {
+                    a *= 0.8;
+                    tries += 1;
+                }
+                if tries == 60 {
+                    return 0.0;
+                }
+            }
+            a
+        };
+        (shrink(max_step_lp(xl, &d.dxl), x, &d.dx), shrink(max_step_lp(sl, &d.dsl), s, &d.ds))
+    }
+
     /// The start of the module doc without t: positive-definite variables at ½I (strictly
     /// between tI and I), free ones at 0, positive scalars at 1, free ones at 0.
     fn start(&self) -> Vec<f64> {
@@ -1044,8 +1066,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
             break;
         };
         let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None);
-        let (ap, ad) = prog.max_steps(&x, &x_chol, &s, &xl, &sl, &fac, &pred, 1.0);
-        let (ap, ad) = (ap.min(1.0), ad.min(1.0));
+        let (ap, ad) = prog.predictor_steps(&x, &s, &xl, &sl, &pred);
         let xa: Vec<DMatrix<f64>> = x.iter().zip(&pred.dx).map(|(x, d)| x + d * ap).collect();
         let sa: Vec<DMatrix<f64>> = s.iter().zip(&pred.ds).map(|(s, d)| s + d * ad).collect();
         let xla: Vec<f64> = xl.iter().zip(&pred.dxl).map(|(x, d)| x + ap * d).collect();
