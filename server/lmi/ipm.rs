@@ -40,6 +40,12 @@
 //! with one Cholesky factor of M (faer's dense LLᵀ) for the predictor (σ = 0, corr = 0) and
 //! the corrector (σ = (μ_aff/μ)³, corr = ΔX_aff ΔS_aff S⁻¹).
 //!
+//! **Steps.** Step lengths come from Cholesky attempts, never an eigenvalue problem: the
+//! corrector moves by γ·α with α the largest of (1/γ)·0.97ᵏ that keeps every block of
+//! X + αΔX (and S + αΔS) positive definite and γ = 0.9 + 0.09·min(previous steps) (SDPT3's
+//! rule); the predictor, whose only use is μ_aff in σ, by the largest of 0.8ᵏ. Each block
+//! therefore stays strictly inside its cone by construction.
+//!
 //! **The Schur complement from the terms.** Every term of block (i, j) of an LMI, `L X R`
 //! (or `L Xᵀ R`) with weight w (½ on the diagonal, whose blocks are symmetrised; 1 off it,
 //! where the transpose is placed too), contributes two *halves* `w·U B V` to `F(E)`, with
@@ -75,7 +81,7 @@ use std::time::Instant;
 use faer::Par;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
-use nalgebra::{Cholesky, DMatrix, Dyn};
+use nalgebra::{Cholesky, DMatrix};
 
 use super::model::{LmiProblem, MatKind, ScalarKind, Term, Values};
 use super::solve::{LmiSettings, LmiSolver, LmiStatus, Solution};
@@ -727,26 +733,6 @@ fn sym(a: &DMatrix<f64>) -> DMatrix<f64> {
     (a + a.transpose()) * 0.5
 }
 
-/// Largest α with `X + α ΔX ⪰ 0` (∞ if every α is), given the Cholesky factor of X — or
-/// ∞ at once when `X + reach·ΔX` is positive definite (one Cholesky attempt instead of an
-/// eigenvalue problem), where the caller takes no step beyond `reach` anyway.
-fn max_step_psd(x: &DMatrix<f64>, chol: &Cholesky<f64, Dyn>, dx: &DMatrix<f64>, reach: f64) -> f64 {
-    if Cholesky::new(x + dx * reach).is_some() {
-        return f64::INFINITY;
-    }
-    let l = chol.l();
-    let Some(t1) = l.solve_lower_triangular(dx) else { return 0.0 };
-    let Some(t2) = l.solve_lower_triangular(&t1.transpose()) else { return 0.0 };
-    let lmin = sym(&t2).symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min);
-    if !lmin.is_finite() {
-        0.0
-    } else if lmin < 0.0 {
-        -1.0 / lmin
-    } else {
-        f64::INFINITY
-    }
-}
-
 /// Largest α with `x + α Δx ≥ 0`.
 fn max_step_lp(x: &[f64], dx: &[f64]) -> f64 {
     x.iter().zip(dx).filter(|(_, d)| **d < 0.0).map(|(x, d)| -x / d).fold(f64::INFINITY, f64::min)
@@ -759,21 +745,16 @@ fn inner(x: &[DMatrix<f64>], s: &[DMatrix<f64>], xl: &[f64], sl: &[f64]) -> f64 
 
 /// The primal and dual slack factors of one iterate.
 struct Factors {
-    /// Cholesky factors of S_k.
-    s_chol: Vec<Cholesky<f64, Dyn>>,
     /// S_k⁻¹.
     z: Vec<DMatrix<f64>>,
 }
 
 fn factor_slacks(s: &[DMatrix<f64>]) -> Option<Factors> {
-    let mut s_chol = Vec::with_capacity(s.len());
     let mut z = Vec::with_capacity(s.len());
     for sk in s {
-        let c = Cholesky::new(sk.clone())?;
-        z.push(sym(&c.inverse()));
-        s_chol.push(c);
+        z.push(sym(&Cholesky::new(sk.clone())?.inverse()));
     }
-    Some(Factors { s_chol, z })
+    Some(Factors { z })
 }
 
 /// Primal residual (‖·‖∞) below which a direction is refined against the operator.
@@ -871,43 +852,43 @@ impl MarginProgram {
         Direction { dx, dxl, dy, ds, dsl }
     }
 
-    /// The largest primal and dual steps of a direction, exact below `reach` (∞ may stand
-    /// for any step of at least `reach`).
-    #[allow(clippy::too_many_arguments)]
-    fn max_steps(
-        &self,
-        x: &[DMatrix<f64>],
-        x_chol: &[Cholesky<f64, Dyn>],
-        s: &[DMatrix<f64>],
-        xl: &[f64],
-        sl: &[f64],
-        f: &Factors,
-        d: &Direction,
-        reach: f64,
-    ) -> (f64, f64) {
-        let mut ap = max_step_lp(xl, &d.dxl);
-        let mut ad = max_step_lp(sl, &d.dsl);
-        for k in 0..self.blocks.len() {
-            ap = ap.min(max_step_psd(&x[k], &x_chol[k], &d.dx[k], reach));
-            ad = ad.min(max_step_psd(&s[k], &f.s_chol[k], &d.ds[k], reach));
-        }
-        (ap, ad)
-    }
-
     /// Steps for the predictor, whose only use is μ_aff in σ = (μ_aff/μ)³: the largest of
     /// 1, 0.8, 0.8², … (and below the linear rows' limit) that keeps every block positive
     /// definite, found by Cholesky attempts — within a factor 0.8 of the exact step, without
     /// an eigenvalue problem.
-    fn predictor_steps(&self, x: &[DMatrix<f64>], s: &[DMatrix<f64>], xl: &[f64], sl: &[f64], d: &Direction) -> (f64, f64) {
+    fn predictor_steps(
+        &self,
+        x: &[DMatrix<f64>],
+        s: &[DMatrix<f64>],
+        xl: &[f64],
+        sl: &[f64],
+        d: &Direction,
+    ) -> (f64, f64) {
+        self.shrunk_steps(x, s, xl, sl, d, 1.0, 0.8)
+    }
+
+    /// The largest of `reach`, `reach·q`, `reach·q²`, … (below the linear rows' limit) that
+    /// keeps every block of X + αΔX (and of S + αΔS) positive definite.
+    #[allow(clippy::too_many_arguments)]
+    fn shrunk_steps(
+        &self,
+        x: &[DMatrix<f64>],
+        s: &[DMatrix<f64>],
+        xl: &[f64],
+        sl: &[f64],
+        d: &Direction,
+        reach: f64,
+        q: f64,
+    ) -> (f64, f64) {
         let shrink = |start: f64, m: &[DMatrix<f64>], dm: &[DMatrix<f64>]| {
-            let mut a = start.min(1.0);
+            let mut a = start.min(reach);
             for (mk, dk) in m.iter().zip(dm) {
                 let mut tries = 0;
-                while tries < 60 && Cholesky::new(mk + dk * a).is_none() {
-                    a *= 0.8;
+                while tries < 400 && Cholesky::new(mk + dk * a).is_none() {
+                    a *= q;
                     tries += 1;
                 }
-                if tries == 60 {
+                if tries == 400 {
                     return 0.0;
                 }
             }
@@ -1060,11 +1041,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
                 }
             }
         };
-        let Some(x_chol) = x.iter().map(|xk| Cholesky::new(xk.clone())).collect::<Option<Vec<_>>>() else {
-            status = LmiStatus::NumericalError;
-            note = Some(format!("interior-point iteration {iterations}: X lost definiteness"));
-            break;
-        };
+
         let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None);
         let (ap, ad) = prog.predictor_steps(&x, &s, &xl, &sl, &pred);
         let xa: Vec<DMatrix<f64>> = x.iter().zip(&pred.dx).map(|(x, d)| x + d * ap).collect();
@@ -1074,7 +1051,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         let mu_aff = inner(&xa, &sa, &xla, &sla) / nu;
         let sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
         let dir = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, sigma * mu, Some(&pred));
-        let (ap_max, ad_max) = prog.max_steps(&x, &x_chol, &s, &xl, &sl, &fac, &dir, 1.0 / gamma);
+        let (ap_max, ad_max) = prog.shrunk_steps(&x, &s, &xl, &sl, &dir, 1.0 / gamma, 0.97);
         let ap = (gamma * ap_max).min(1.0);
         let mut ad = (gamma * ad_max).min(1.0);
         if !(ap.is_finite() && ad.is_finite()) {
