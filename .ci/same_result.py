@@ -19,16 +19,26 @@ def strip_times(v):
     return v
 
 
-a_path, b_path = sys.argv[1:3]
-a_text, b_text = open(a_path).read(), open(b_path).read()
-a, b = json.loads(a_text), json.loads(b_text)
-for key in ("runs", "summary", "settings", "warnings", "theory_note"):
-    if a[key] != b[key]:
-        sys.exit(f"{b_path} differs from {a_path} in `{key}`")
-if strip_times(a["design"]) != strip_times(b["design"]):
-    sys.exit(f"{b_path} differs from {a_path} in `design` (beyond its *_ms timings)")
-if "--bytes" in sys.argv[3:]:
-    mark = '\n  "runs": ['
-    if a_text.find(mark) < 0 or a_text[a_text.find(mark):] != b_text[b_text.find(mark):]:
-        sys.exit(f"{b_path} is not {a_path} byte for byte from `runs` on")
-print(f"same batch: {len(a['runs'])} runs, summary and settings equal bit for bit ({b_path})")
+def difference(a, b):
+    """The first member in which result `b` differs from the one-machine result `a` (the
+    design compared without its `*_ms` timings), or None."""
+    for key in ("runs", "summary", "settings", "warnings", "theory_note"):
+        if a[key] != b[key]:
+            return f"`{key}`"
+    if strip_times(a["design"]) != strip_times(b["design"]):
+        return "`design` (beyond its *_ms timings)"
+    return None
+
+
+if __name__ == "__main__":
+    a_path, b_path = sys.argv[1:3]
+    a_text, b_text = open(a_path).read(), open(b_path).read()
+    a, b = json.loads(a_text), json.loads(b_text)
+    diff = difference(a, b)
+    if diff:
+        sys.exit(f"{b_path} differs from {a_path} in {diff}")
+    if "--bytes" in sys.argv[3:]:
+        mark = '\n  "runs": ['
+        if a_text.find(mark) < 0 or a_text[a_text.find(mark):] != b_text[b_text.find(mark):]:
+            sys.exit(f"{b_path} is not {a_path} byte for byte from `runs` on")
+    print(f"same batch: {len(a['runs'])} runs, summary and settings equal bit for bit ({b_path})")

@@ -12,6 +12,8 @@ import sys
 import time
 import urllib.request
 
+from same_result import difference
+
 base, request_path, local_path, out_rrd = sys.argv[1:5]
 
 
@@ -46,22 +48,11 @@ while True:
     time.sleep(0.3)
 if st["state"] != "succeeded":
     sys.exit(f"the Slurm-executed job failed: {st.get('error')}")
-def strip_times(v):
-    # The design's measured wall-clock times (`*_ms`) differ between any two runs.
-    if isinstance(v, dict):
-        return {k: strip_times(x) for k, x in v.items() if not k.endswith("_ms")}
-    if isinstance(v, list):
-        return [strip_times(x) for x in v]
-    return v
-
-
 local = json.load(open(local_path))
 res = st["result"]
-for key in ("settings", "runs", "summary", "warnings", "theory_note"):
-    if res[key] != local[key]:
-        sys.exit(f"the served Slurm result differs from the local run in `{key}`")
-if strip_times(res["design"]) != strip_times(local["design"]):
-    sys.exit("the served Slurm result differs from the local run in `design` (beyond its timings)")
+diff = difference(local, res)
+if diff:
+    sys.exit(f"the served Slurm result differs from the local run in {diff}")
 open(out_rrd, "wb").write(get(res["recording"]))
 print(
     f"== Slurm executor: job {st['id']} of {st['total_runs']} runs succeeded, progress seen at "

@@ -371,22 +371,13 @@ pub fn solve_and_certify(criterion: &str, p: &LmiProblem, settings: &LmiSettings
 
 #[cfg(test)]
 mod tests {
-    use super::super::model::{Affine, BlockLmi};
+    use super::super::model::lyapunov;
     use super::*;
     use nalgebra::dmatrix;
 
-    fn lyap(a: DMatrix<f64>) -> LmiProblem {
-        let mut p = LmiProblem::new();
-        let x = p.sym_pd("P", a.nrows());
-        let mut l = BlockLmi::new("lyap", vec![a.nrows()]);
-        l.add(0, 0, Affine::x_a(x, &a).he());
-        p.add_lmi(l);
-        p
-    }
-
     #[test]
     fn check_rebuilds_from_values() {
-        let p = lyap(dmatrix![-1.0, 0.0; 0.0, -2.0]);
+        let p = lyapunov(dmatrix![-1.0, 0.0; 0.0, -2.0]);
         let mut v = Values::zeros(&p);
         v.mats[0] = dmatrix![1.0, 0.0; 0.0, 0.5];
         let (m, rounding, checks) = check(&p, &v);
@@ -402,7 +393,7 @@ mod tests {
 
     #[test]
     fn disagreement_is_never_feasible() {
-        let p = lyap(dmatrix![-1.0, 0.0; 0.0, -2.0]);
+        let p = lyapunov(dmatrix![-1.0, 0.0; 0.0, -2.0]);
         // A forged solution claiming a margin with values that fail the check.
         let mut v = Values::zeros(&p);
         v.mats[0] = dmatrix![1.0, 0.0; 0.0, -1.0];
@@ -433,7 +424,7 @@ mod tests {
         let back: LmiResult = serde_json::from_str(&s).expect("deserialises");
         assert!(back.margin.is_nan());
         assert!(s.contains("\"feasible\":null"), "invalid input is no decision: {s}");
-        let p = lyap(dmatrix![-1.0, 0.0; 0.0, -2.0]);
+        let p = lyapunov(dmatrix![-1.0, 0.0; 0.0, -2.0]);
         let r = solve_and_certify("lyap", &p, &LmiSettings::default());
         assert!(r.is_feasible(), "{r:?}");
         let s = serde_json::to_string(&r).unwrap_or_default();
@@ -450,7 +441,7 @@ mod tests {
     fn a_solve_stopped_by_a_limit_is_undecided() {
         let one_iter = LmiSettings::builder().max_iter(1).build();
         // A unstable: no point can pass the check, and one iteration decides nothing.
-        let r = solve_and_certify("lyap", &lyap(dmatrix![0.5, 1.0; 0.0, -1.0]), &one_iter);
+        let r = solve_and_certify("lyap", &lyapunov(dmatrix![0.5, 1.0; 0.0, -1.0]), &one_iter);
         assert_eq!(r.status, LmiStatus::MaxIterations, "{r:?}");
         assert_eq!(r.feasible, None);
         assert!(!r.decided);
@@ -458,7 +449,7 @@ mod tests {
         assert!(s.contains("\"feasible\":null") && s.contains("\"decided\":false"), "{s}");
         // A Hurwitz: stopped early it is undecided, or feasible if the iterate already passes
         // the independent check — never infeasible.
-        let r = solve_and_certify("lyap", &lyap(dmatrix![-1.0, 3.0; 0.0, -2.0]), &one_iter);
+        let r = solve_and_certify("lyap", &lyapunov(dmatrix![-1.0, 3.0; 0.0, -2.0]), &one_iter);
         assert_eq!(r.status, LmiStatus::MaxIterations, "{r:?}");
         assert_ne!(r.feasible, Some(false), "{r:?}");
         if r.feasible == Some(true) {

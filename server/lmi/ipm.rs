@@ -852,21 +852,6 @@ impl MarginProgram {
         Direction { dx, dxl, dy, ds, dsl }
     }
 
-    /// Steps for the predictor, whose only use is μ_aff in σ = (μ_aff/μ)³: the largest of
-    /// 1, 0.8, 0.8², … (and below the linear rows' limit) that keeps every block positive
-    /// definite, found by Cholesky attempts — within a factor 0.8 of the exact step, without
-    /// an eigenvalue problem.
-    fn predictor_steps(
-        &self,
-        x: &[DMatrix<f64>],
-        s: &[DMatrix<f64>],
-        xl: &[f64],
-        sl: &[f64],
-        d: &Direction,
-    ) -> (f64, f64) {
-        self.shrunk_steps(x, s, xl, sl, d, 1.0, 0.8)
-    }
-
     /// The largest of `reach`, `reach·q`, `reach·q²`, … (below the linear rows' limit) that
     /// keeps every block of X + αΔX (and of S + αΔS) positive definite.
     #[allow(clippy::too_many_arguments)]
@@ -1043,7 +1028,8 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         };
 
         let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None);
-        let (ap, ad) = prog.predictor_steps(&x, &s, &xl, &sl, &pred);
+        // The predictor's steps serve only μ_aff in σ: within a factor 0.8 is enough.
+        let (ap, ad) = prog.shrunk_steps(&x, &s, &xl, &sl, &pred, 1.0, 0.8);
         let xa: Vec<DMatrix<f64>> = x.iter().zip(&pred.dx).map(|(x, d)| x + d * ap).collect();
         let sa: Vec<DMatrix<f64>> = s.iter().zip(&pred.ds).map(|(s, d)| s + d * ad).collect();
         let xla: Vec<f64> = xl.iter().zip(&pred.dxl).map(|(x, d)| x + ap * d).collect();
@@ -1125,7 +1111,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lmi::model::{Affine, BlockLmi};
+    use crate::lmi::model::{Affine, BlockLmi, lyapunov};
     use crate::lmi::solve::KktSolver;
     use nalgebra::dmatrix;
     use rand::{Rng, SeedableRng};
@@ -1262,15 +1248,6 @@ mod tests {
                 }
             }
         }
-    }
-
-    fn lyapunov(a: DMatrix<f64>) -> LmiProblem {
-        let mut p = LmiProblem::new();
-        let x = p.sym_pd("P", a.nrows());
-        let mut l = BlockLmi::new("lyap", vec![a.nrows()]);
-        l.add(0, 0, Affine::x_a(x, &a).he());
-        p.add_lmi(l);
-        p
     }
 
     /// AᵀP + PA ≺ 0 with A = diag(−1, −2), P ⪯ I: t* = min(λmin(P), λmin(−AᵀP − PA), 1) is 1,

@@ -661,6 +661,18 @@ impl Values {
     }
 }
 
+/// The Lyapunov LMI `AᵀP + PA ≺ 0`, `P ≻ 0` (a test fixture with closed-form margins; see the
+/// solvers' tests).
+#[cfg(test)]
+pub(crate) fn lyapunov(a: DMatrix<f64>) -> LmiProblem {
+    let mut p = LmiProblem::new();
+    let x = p.sym_pd("P", a.nrows());
+    let mut l = BlockLmi::new("lyap", vec![a.nrows()]);
+    l.add(0, 0, Affine::x_a(x, &a).he());
+    p.add_lmi(l);
+    p
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -672,7 +672,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
 
 #[cfg(test)]
 mod tests {
-    use super::super::model::{Affine, BlockLmi};
+    use super::super::model::{Affine, BlockLmi, lyapunov};
     use super::*;
     use nalgebra::dmatrix;
 
@@ -685,15 +685,6 @@ mod tests {
             assert_eq!(s.time_limit_secs, 5.0, "{json}");
             assert_eq!(s.max_iter, 200, "the other members keep their defaults");
         }
-    }
-
-    fn lyapunov(a: DMatrix<f64>) -> LmiProblem {
-        let mut p = LmiProblem::new();
-        let x = p.sym_pd("P", a.nrows());
-        let mut l = BlockLmi::new("lyap", vec![a.nrows()]);
-        l.add(0, 0, Affine::x_a(x, &a).he());
-        p.add_lmi(l);
-        p
     }
 
     /// Lyapunov: AᵀP + PA ≺ 0, P ≻ 0 with A = diag(−1, −2): t* is known in closed form.

@@ -28,23 +28,30 @@ pub trait RunFacts {
     fn assumption_violations(&self) -> &[AssumptionViolation];
 }
 
-impl RunFacts for RunResult {
-    fn metrics(&self) -> &RunMetrics {
-        &self.metrics
-    }
-    fn diverged(&self) -> bool {
-        self.diverged
-    }
-    fn outside_theory(&self) -> bool {
-        self.outside_theory
-    }
-    fn outside_theory_reasons(&self) -> &[String] {
-        &self.outside_theory_reasons
-    }
-    fn assumption_violations(&self) -> &[AssumptionViolation] {
-        &self.assumption_violations
-    }
+/// [`RunFacts`] of a type with the five members of the same names.
+macro_rules! run_facts {
+    ($t:ty) => {
+        impl RunFacts for $t {
+            fn metrics(&self) -> &RunMetrics {
+                &self.metrics
+            }
+            fn diverged(&self) -> bool {
+                self.diverged
+            }
+            fn outside_theory(&self) -> bool {
+                self.outside_theory
+            }
+            fn outside_theory_reasons(&self) -> &[String] {
+                &self.outside_theory_reasons
+            }
+            fn assumption_violations(&self) -> &[AssumptionViolation] {
+                &self.assumption_violations
+            }
+        }
+    };
 }
+
+run_facts!(RunResult);
 
 /// The part of a run's JSON (a member of `runs`) that the summary needs, read back without its
 /// traces, scenario or final state. JSON has no NaN or ±∞: the result writes every non-finite
@@ -66,23 +73,7 @@ pub struct RunDigest {
     pub assumption_violations: Vec<AssumptionViolation>,
 }
 
-impl RunFacts for RunDigest {
-    fn metrics(&self) -> &RunMetrics {
-        &self.metrics
-    }
-    fn diverged(&self) -> bool {
-        self.diverged
-    }
-    fn outside_theory(&self) -> bool {
-        self.outside_theory
-    }
-    fn outside_theory_reasons(&self) -> &[String] {
-        &self.outside_theory_reasons
-    }
-    fn assumption_violations(&self) -> &[AssumptionViolation] {
-        &self.assumption_violations
-    }
-}
+run_facts!(RunDigest);
 
 /// Reads one metric of a run (`None` when the run has no value).
 pub type MetricGet = fn(&RunMetrics) -> Option<f64>;
