@@ -336,10 +336,7 @@ impl MarginProgram {
                 continue;
             }
             let offs = offsets(&lmi.sizes);
-            let m0 = lmi.assemble(&mut |t| match t {
-                Term::Const(c) => Some(c.clone()),
-                _ => None,
-            });
+            let m0 = lmi.constant_part();
             let mut halves = Vec::new();
             for (&(i, j), a) in &lmi.blocks {
                 if lmi.sizes[i] == 0 || lmi.sizes[j] == 0 {
@@ -375,11 +372,7 @@ impl MarginProgram {
                 if !lmi.uses_scalar(sid) {
                     continue;
                 }
-                let c = lmi.assemble(&mut |t| match t {
-                    Term::Scalar { var, coeff } if var.id == sid => Some(coeff.clone()),
-                    _ => None,
-                });
-                scalars.push(ScalarCoeff { col: scalar_off + sid, c });
+                scalars.push(ScalarCoeff { col: scalar_off + sid, c: lmi.scalar_coeff(sid) });
             }
             scalars.push(ScalarCoeff { col: t, c: DMatrix::identity(dim, dim) });
             blocks.push(Block { dim, c: -m0, halves: merge_halves(halves), scalars, sparse: None });

@@ -427,6 +427,22 @@ impl BlockLmi {
         m
     }
 
+    /// The constant part M₀ of `M(x)` (the sum of its constant terms, placed and mirrored).
+    pub fn constant_part(&self) -> DMatrix<f64> {
+        self.assemble(&mut |t| match t {
+            Term::Const(c) => Some(c.clone()),
+            _ => None,
+        })
+    }
+
+    /// The coefficient matrix of scalar variable `id` in `M(x)`.
+    pub fn scalar_coeff(&self, id: usize) -> DMatrix<f64> {
+        self.assemble(&mut |t| match t {
+            Term::Scalar { var, coeff } if var.id == id => Some(coeff.clone()),
+            _ => None,
+        })
+    }
+
     /// `M(x)` at the given values.
     pub fn eval(&self, v: &Values) -> DMatrix<f64> {
         self.assemble(&mut |t| Some(t.eval(v)))

@@ -524,10 +524,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         if dim == 0 {
             continue;
         }
-        let m0 = lmi.assemble(&mut |t| match t {
-            Term::Const(c) => Some(c.clone()),
-            _ => None,
-        });
+        let m0 = lmi.constant_part();
         let mut cols = Vec::new();
         for (vid, info) in p.mat_vars.iter().enumerate() {
             if !lmi.uses_mat(vid) {
@@ -549,11 +546,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
             if !lmi.uses_scalar(sid) {
                 continue;
             }
-            let ms = lmi.assemble(&mut |t| match t {
-                Term::Scalar { var, coeff } if var.id == sid => Some(coeff.clone()),
-                _ => None,
-            });
-            cols.push((lay.scalar_off + sid, svec(&ms)));
+            cols.push((lay.scalar_off + sid, svec(&lmi.scalar_coeff(sid))));
         }
         cols.push((lay.t, svec(&DMatrix::identity(dim, dim))));
         push_psd(&mut rows, &mut cones, dim, &(-m0), &cols);
