@@ -221,16 +221,17 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     let surface = surface::build(plant, &req.surface, c.beta, req.fc_tolerance)?;
     checks.push(t_invertible(&surface.form));
     let form = &surface.form;
-    // §3, §4: the observer (12), its LMI (17), Lemma 4/5's k and rate.
-    let mut obs = observer::analyse(plant, &surface, c.beta, &req.lmi);
+    // §3, §4: the observer (12), its LMI (17), Lemma 4/5's k and rate; beside it (on the
+    // other cores: the two steps share nothing but read-only data, so the report does not
+    // depend on the thread count) §6: the sliding motion's certificates (37), (38) and its
+    // delay chart (the observer error obeys the same nominal dynamics (J, Jd)).
+    let data = sliding_data(plant, form);
+    let (mut obs, (observer_chart, sliding)) =
+        rayon::join(|| observer::analyse(plant, &surface, c.beta, &req.lmi), || sliding_certificates(req, form, &data));
+    obs.delay_chart = observer_chart;
     // §5: the gains (23)/(33).
     let nrm = GainNorms::new(plant, &surface.s, &form.w);
     let g = gains::gains(plant, &nrm, case.case, req.gain_rule, c.alpha, c.epsilon, c.margin);
-    // §6: the sliding motion's certificates (37), (38) and its delay chart (the observer
-    // error obeys the same nominal dynamics (J, Jd)).
-    let data = sliding_data(plant, form);
-    let (observer_chart, sliding) = sliding_certificates(req, form, &data);
-    obs.delay_chart = observer_chart;
     // §4: the η dynamics (18)/(27) the controller (22)/(32) integrates.
     let eta = eta_dynamics(plant, case.case, &c, &obs, &data);
     // §9: every failed condition, then what is worth knowing besides.
@@ -318,7 +319,10 @@ fn sliding_certificates(
     let t_scale = if j_rate > 0.0 && j_rate.is_finite() { 1.0 / j_rate } else { 1.0 };
     let cap = (10.0 * plant.delay.max_secs).max(10.0 * t_scale);
     let tol = 1e-3 * cap.min(10.0 * t_scale);
-    let (observer_chart, sliding_chart) = if req.delay_chart {
+    let charts = || {
+        if !req.delay_chart {
+            return (None, None);
+        }
         let spec = crate::delay::ChartSpec {
             rate: lmi::DelayRate::Bounded(plant.delay.rate_bound),
             d_cap: cap,
@@ -330,17 +334,30 @@ fn sliding_certificates(
         let nominal = crate::delay::delay_chart(&form.j, &form.jd, None, &spec);
         let sliding = if robust { crate::delay::with_robust(nominal.clone(), data, &spec) } else { nominal.clone() };
         (Some(nominal), Some(sliding))
-    } else {
-        (None, None)
     };
-    let sliding = SlidingReport {
-        paper: lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),
-        lk_delay_independent: lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi),
-        delay_dependent: req
-            .delay_dependent
-            .then(|| lmi::max_delay_jensen(&form.j, &form.jd, plant.delay.rate_bound, &req.lmi, tol, cap)),
-        delay_chart: sliding_chart,
-    };
+    // Independent searches, on rayon's pool (each result is the same on any thread count).
+    let ((observer_chart, sliding_chart), (paper, (lk_delay_independent, delay_dependent))) =
+        rayon::join(charts, || {
+            rayon::join(
+                || lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),
+                || {
+                    (
+                        lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi),
+                        req.delay_dependent.then(|| {
+                            crate::delay::chart::max_delay_jensen(
+                                &form.j,
+                                &form.jd,
+                                plant.delay.rate_bound,
+                                &req.lmi,
+                                tol,
+                                cap,
+                            )
+                        }),
+                    )
+                },
+            )
+        });
+    let sliding = SlidingReport { paper, lk_delay_independent, delay_dependent, delay_chart: sliding_chart };
     (observer_chart, sliding)
 }
 

@@ -147,6 +147,36 @@ fn skipping_exactly_unstable_delays_keeps_every_interval() {
     }
 }
 
+/// A time-varying delay covers the constant ones, so the constant-delay map prunes the
+/// time-varying criteria too: x' = −x(t − d(t)) is stable for constant delays exactly below
+/// π/2, so no criterion covering every d(t) ∈ [0, h] can certify an h ≥ π/2 (with
+/// τD = 0.3, d_cap = 4). The chart's intervals equal the full searches', with every scan
+/// point past π/2 skipped (grid 16: 4k/16 ≥ π/2 for k ≥ 7, so 9 points, the cap among them);
+/// and the design's delay-dependent search (`delay::chart::max_delay_jensen`) equals
+/// `lmi::max_delay_jensen` with fewer solves.
+#[test]
+fn the_constant_delay_map_prunes_the_time_varying_criteria() {
+    let (a, ad) = (dmatrix![0.0], dmatrix![-1.0]);
+    let sp = spec(DelayRate::Bounded(0.3), 4.0, 16);
+    let chart = delay_chart(&a, &ad, None, &sp);
+    assert!(matches!(chart.exact, ExactEntry::NotApplicable { .. }), "no exact map is reported for τD > 0");
+    let full = unpruned(&a, &ad, &sp);
+    for f in &full[2..] {
+        let c = entry(&chart, &f.criterion);
+        assert_eq!(c.intervals, f.intervals, "{}", f.criterion);
+        assert_eq!(c.h_max.to_bits(), f.h_max.to_bits(), "{}", f.criterion);
+        assert!(c.h_max > 0.0 && c.h_max < std::f64::consts::FRAC_PI_2, "{}: {}", f.criterion, c.h_max);
+        assert!(c.skipped >= 9, "{}: {} skipped", f.criterion, c.skipped);
+        assert!(c.solves + 9 <= f.solves, "{}: {} solves vs {}", f.criterion, c.solves, f.solves);
+    }
+    let s = LmiSettings::default();
+    let pruned = ftsmc_studio::delay::chart::max_delay_jensen(&a, &ad, 0.3, &s, 1e-3, 4.0);
+    let plain = ftsmc_studio::lmi::max_delay_jensen(&a, &ad, 0.3, &s, 1e-3, 4.0);
+    assert_eq!(pruned.h_max.to_bits(), plain.h_max.to_bits());
+    assert_eq!(pruned.certified_intervals, plain.certified_intervals);
+    assert!(pruned.solves < plain.solves, "{} solves vs {}", pruned.solves, plain.solves);
+}
+
 fn random_plant() -> impl Strategy<Value = (DMatrix<f64>, DMatrix<f64>)> {
     (2usize..=3).prop_flat_map(|n| {
         (prop::collection::vec(-2.0f64..1.0, n * n), prop::collection::vec(-1.5f64..1.5, n * n)).prop_map(

@@ -534,3 +534,36 @@ fn a_front_derived_by_hand_has_the_right_end_points() {
     // No candidate with rate ≤ −0.9 has a smaller ‖F‖.
     assert!(c.iter().all(|x| x.observer_rate.unwrap() > -0.9 || x.f_norm >= chosen.f_norm));
 }
+
+/// The report without its wall-clock fields (`*_ms`), which no two runs share.
+fn without_times(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(m) => {
+            m.retain(|k, _| !k.ends_with("_ms"));
+            m.values_mut().for_each(without_times);
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(without_times),
+        _ => {}
+    }
+}
+
+/// The design runs its independent searches (the observer beside the sliding certificates,
+/// the delay charts' criteria, the φ2d grid, the interval scans) on rayon's pool: on one
+/// thread and on three the whole report is the same, bit for bit, timings aside — for a
+/// design whose charts are certified at the cap (`mismatched`, with the robust criteria)
+/// and one where the exact map rules every delay out (`infeasible`).
+#[test]
+fn the_design_does_not_depend_on_the_thread_count() {
+    for id in ["mismatched", "infeasible"] {
+        let req = example(id);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            let mut v = serde_json::to_value(pool.install(|| design(&req)).expect("design computes")).expect("json");
+            without_times(&mut v);
+            v
+        };
+        let (one, three) = (run(1), run(3));
+        assert!(one["sliding"]["delay_chart"]["certified"].as_array().is_some_and(|c| c.len() >= 4), "{id}");
+        assert_eq!(one, three, "{id}: the report depends on the thread count");
+    }
+}

@@ -16,6 +16,7 @@
 //!   (which would be a bug: a certificate is a proof).
 
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::exact::{ExactMap, exact_map};
@@ -122,11 +123,13 @@ fn compare(map: &ExactMap, c: &CertifiedIntervals) -> Coverage {
     }
 }
 
-/// Delays no sound criterion can certify, read off the exact map (constant delay): the
+/// Delays no sound criterion can certify, read off the exact map of the constant delay: the
 /// searches skip them ([`certified_intervals_pruned`]). A boundary of the stable set counts
 /// with a slack of `tol_secs + 10⁻⁶·h`, so a delay the crossing computation places just
 /// outside the stable set by rounding is still solved. Without a decided map nothing is
-/// skipped.
+/// skipped. For a time-varying delay (τD > 0 or an unknown rate) the same map rules out
+/// [`Claim::UpTo`] at every h past the first unstable constant delay: a constant delay
+/// d(t) ≡ h₀ ≤ h has d' = 0 and is one of the delays such a criterion covers.
 struct Uncertifiable {
     /// The exactly stable intervals (hi = d_cap where the map says "up to the cap").
     stable: Vec<(f64, f64)>,
@@ -134,13 +137,19 @@ struct Uncertifiable {
 }
 
 impl Uncertifiable {
-    fn from_exact(exact: &ExactEntry, tol_secs: f64) -> Option<Self> {
+    fn from_map(m: &ExactMap, tol_secs: f64) -> Option<Self> {
+        m.applies.then(|| Self {
+            stable: m.stable_intervals.iter().map(|&(lo, hi)| (lo, hi.unwrap_or(f64::INFINITY))).collect(),
+            tol_secs,
+        })
+    }
+
+    /// From the chart's `exact` entry (constant delay), or else from the constant-delay map
+    /// computed here (time-varying delay: only [`Claim::UpTo`] searches exist then).
+    fn for_chart(exact: &ExactEntry, a: &DMatrix<f64>, ad: &DMatrix<f64>, d_cap: f64, tol_secs: f64) -> Option<Self> {
         match exact {
-            ExactEntry::Map(m) if m.applies => Some(Self {
-                stable: m.stable_intervals.iter().map(|&(lo, hi)| (lo, hi.unwrap_or(f64::INFINITY))).collect(),
-                tol_secs,
-            }),
-            _ => None,
+            ExactEntry::Map(m) => Self::from_map(m, tol_secs),
+            ExactEntry::NotApplicable { .. } => exact_map(a, ad, d_cap).ok().and_then(|m| Self::from_map(&m, tol_secs)),
         }
     }
 
@@ -162,6 +171,23 @@ impl Uncertifiable {
         };
         h >= first_unstable + self.slack(h)
     }
+}
+
+/// [`lmi::max_delay_jensen`] of x' = A x + Ad x(t − d(t)) without solving the delays the
+/// constant-delay exact map rules out (see [`Uncertifiable`]; the same result whenever the
+/// criterion is sound): the design's `sliding.delay_dependent`.
+pub fn max_delay_jensen(
+    a: &DMatrix<f64>,
+    ad: &DMatrix<f64>,
+    tau_d: f64,
+    settings: &LmiSettings,
+    tol_secs: f64,
+    d_cap: f64,
+) -> lmi::DelayBoundResult {
+    let skip = exact_map(a, ad, d_cap).ok().and_then(|m| Uncertifiable::from_map(&m, tol_secs));
+    lmi::max_delay_jensen_pruned(a, ad, tau_d, settings, tol_secs, d_cap, &|h| {
+        skip.as_ref().is_some_and(|u| u.up_to(h))
+    })
 }
 
 /// The search of one criterion, skipping what `skip` rules out.
@@ -186,14 +212,19 @@ fn search(
 /// part is the chart's A, Ad, so the exact map's unstable delays are uncertifiable too).
 fn robust_entries(data: &SlidingData, spec: &ChartSpec, skip: Option<&Uncertifiable>) -> [CertifiedIntervals; 2] {
     let (rate, s) = (spec.rate, &spec.lmi);
-    [
-        search("robust_jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
-            lmi::robust_jensen_rcc_time_varying_delay(data, h, rate, s)
-        }),
-        search("robust_wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
-            lmi::robust_wirtinger_rcc_time_varying_delay(data, h, rate, s)
-        }),
-    ]
+    let (jensen, wirtinger) = rayon::join(
+        || {
+            search("robust_jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
+                lmi::robust_jensen_rcc_time_varying_delay(data, h, rate, s)
+            })
+        },
+        || {
+            search("robust_wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
+                lmi::robust_wirtinger_rcc_time_varying_delay(data, h, rate, s)
+            })
+        },
+    );
+    [jensen, wirtinger]
 }
 
 /// The comparison with the exact map and the chart's notes.
@@ -229,7 +260,7 @@ fn compare_all(exact: &ExactEntry, certified: &[CertifiedIntervals], d_cap: f64)
 /// criteria again.
 pub fn with_robust(mut chart: DelayChart, data: &SlidingData, spec: &ChartSpec) -> DelayChart {
     let started = std::time::Instant::now();
-    let skip = Uncertifiable::from_exact(&chart.exact, spec.tol_secs);
+    let skip = Uncertifiable::for_chart(&chart.exact, &data.a, &data.ad, spec.d_cap, spec.tol_secs);
     chart.certified.extend(robust_entries(data, spec, skip.as_ref()));
     let (comparison, notes) = compare_all(&chart.exact, &chart.certified, chart.d_cap);
     chart.comparison = comparison;
@@ -255,25 +286,30 @@ pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingD
             reason: "the exact map is computed for a constant delay (tau_d = 0) only".into(),
         }
     };
-    let skip = Uncertifiable::from_exact(&exact, tol);
+    let skip = Uncertifiable::for_chart(&exact, a, ad, d_cap, tol);
     let skip = skip.as_ref();
-    let mut certified = Vec::new();
+    // The criteria's searches are independent: on rayon's pool, read back in this order.
+    type Solve<'a> = Box<dyn Fn(f64) -> lmi::LmiResult + Sync + 'a>;
+    let mut criteria: Vec<(&str, Claim, Solve<'_>)> = Vec::new();
     if constant {
-        certified
-            .push(search("jensen_constant_delay", Claim::UpTo, spec, skip, &|h| lmi::jensen_constant(a, ad, h, s)));
-        certified.push(search("wirtinger_constant_delay", Claim::Exactly, spec, skip, &|h| {
-            lmi::wirtinger_constant(a, ad, h, s)
-        }));
+        criteria.push(("jensen_constant_delay", Claim::UpTo, Box::new(|h| lmi::jensen_constant(a, ad, h, s))));
+        criteria.push(("wirtinger_constant_delay", Claim::Exactly, Box::new(|h| lmi::wirtinger_constant(a, ad, h, s))));
     }
-    certified.push(search("jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
-        lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)
-    }));
-    certified.push(search("wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
-        lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)
-    }));
-    if let Some(data) = robust {
-        certified.extend(robust_entries(data, spec, skip));
-    }
+    criteria.push((
+        "jensen_rcc_time_varying_delay",
+        Claim::UpTo,
+        Box::new(|h| lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)),
+    ));
+    criteria.push((
+        "wirtinger_rcc_time_varying_delay",
+        Claim::UpTo,
+        Box::new(|h| lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)),
+    ));
+    let (mut certified, robust): (Vec<CertifiedIntervals>, Option<[CertifiedIntervals; 2]>) = rayon::join(
+        || criteria.par_iter().map(|(name, claim, f)| search(name, *claim, spec, skip, f.as_ref())).collect(),
+        || robust.map(|data| robust_entries(data, spec, skip)),
+    );
+    certified.extend(robust.into_iter().flatten());
     let (comparison, notes) = compare_all(&exact, &certified, d_cap);
     DelayChart {
         tau_d: rate.into(),

@@ -148,7 +148,7 @@ use serde::{Deserialize, Serialize};
 
 use super::certificate::{LmiResult, solve_and_certify};
 use super::criteria::{square_pair, tau};
-use super::intervals::{Claim, DEFAULT_GRID, certified_intervals};
+use super::intervals::{Claim, DEFAULT_GRID, certified_intervals_pruned};
 use super::model::{Affine, BlockLmi, LmiProblem, MatVar, ScalarVar};
 use super::solve::LmiSettings;
 
@@ -749,6 +749,20 @@ pub(crate) fn bisect(
     d_cap: f64,
     f: impl Fn(f64) -> LmiResult + Sync,
 ) -> DelayBoundResult {
+    bisect_pruned(criterion, claim, rate, tol_secs, d_cap, f, &|_| false)
+}
+
+/// [`bisect`] without solving the delays `known_uncertifiable` rules out
+/// ([`certified_intervals_pruned`]).
+pub(crate) fn bisect_pruned(
+    criterion: &str,
+    claim: Claim,
+    rate: DelayRate,
+    tol_secs: f64,
+    d_cap: f64,
+    f: impl Fn(f64) -> LmiResult + Sync,
+    known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
+) -> DelayBoundResult {
     let tau_d = rate.tau_d().unwrap_or(f64::NAN);
     let rate_unknown = rate == DelayRate::Unknown;
     let invalid = |e: String| DelayBoundResult {
@@ -779,7 +793,7 @@ pub(crate) fn bisect(
     if d_cap / tol_secs > 1e9 {
         return invalid(format!("d_cap / tol_secs = {:.1e} is too fine a search (max 1e9)", d_cap / tol_secs));
     }
-    let c = certified_intervals(criterion, claim, d_cap, tol_secs, DEFAULT_GRID, &f);
+    let c = certified_intervals_pruned(criterion, claim, d_cap, tol_secs, DEFAULT_GRID, &f, known_uncertifiable);
     DelayBoundResult {
         criterion: criterion.to_string(),
         h_max: c.h_max,
@@ -809,15 +823,36 @@ pub fn max_delay_jensen(
     tol_secs: f64,
     d_cap: f64,
 ) -> DelayBoundResult {
+    max_delay_jensen_pruned(a, ad, tau_d, settings, tol_secs, d_cap, &|_| false)
+}
+
+/// [`max_delay_jensen`] without solving the delays `known_uncertifiable` rules out (counted
+/// as not certified; the result is the same whenever the criterion is sound, see
+/// [`certified_intervals_pruned`]) — the design passes the exact map's unstable delays.
+pub fn max_delay_jensen_pruned(
+    a: &DMatrix<f64>,
+    ad: &DMatrix<f64>,
+    tau_d: f64,
+    settings: &LmiSettings,
+    tol_secs: f64,
+    d_cap: f64,
+    known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
+) -> DelayBoundResult {
     let name = if tau_d == 0.0 { "jensen_constant_delay" } else { "jensen_rcc_time_varying_delay" };
     if let Err(e) = check_pair(a, ad).and_then(|_| Ok(tau(tau_d)?)) {
         return bisect(name, Claim::UpTo, DelayRate::Bounded(tau_d), tol_secs, d_cap, |_| {
             LmiResult::invalid(name, e.clone())
         });
     }
-    bisect(name, Claim::UpTo, DelayRate::Bounded(tau_d), tol_secs, d_cap, |h| {
-        delay_dependent(a, ad, h, tau_d, settings)
-    })
+    bisect_pruned(
+        name,
+        Claim::UpTo,
+        DelayRate::Bounded(tau_d),
+        tol_secs,
+        d_cap,
+        |h| delay_dependent(a, ad, h, tau_d, settings),
+        known_uncertifiable,
+    )
 }
 
 /// Largest constant delay certified by the Wirtinger criterion ([`wirtinger_constant`]), by

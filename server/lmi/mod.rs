@@ -45,8 +45,8 @@ pub mod svec;
 pub use certificate::{ConstraintCheck, LmiResult, VarValue, certify, check, solve_and_certify};
 pub use delay_dependent::{
     DelayBoundResult, DelayRate, delay_dependent, jensen_constant, jensen_rcc, jensen_rcc_time_varying_delay,
-    max_delay_jensen, max_delay_jensen_rcc, max_delay_wirtinger, max_delay_wirtinger_rcc, wirtinger_constant,
-    wirtinger_rcc_time_varying_delay,
+    max_delay_jensen, max_delay_jensen_pruned, max_delay_jensen_rcc, max_delay_wirtinger, max_delay_wirtinger_rcc,
+    wirtinger_constant, wirtinger_rcc_time_varying_delay,
 };
 pub use intervals::{CertifiedIntervals, Claim, certified_intervals, certified_intervals_pruned};
 pub use model::{Affine, BlockLmi, LmiProblem, MatKind, MatVar, ModelError, ScalarKind, ScalarVar, Term, Values};

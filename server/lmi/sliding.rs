@@ -42,6 +42,7 @@
 use std::collections::BTreeMap;
 
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::certificate::{LmiResult, solve_and_certify};
@@ -169,6 +170,11 @@ fn time_scale(data: &SlidingData) -> f64 {
     if rate > 0.0 && rate.is_finite() { 1.0 / rate } else { 1.0 }
 }
 
+/// A φ2d whose margin is within this of the program's cap t ≤ 1 ends the φ2d search: the
+/// interior-point method stops within its tolerance (10⁻⁸) of the optimum, so a margin at the
+/// cap reads 1 − O(10⁻⁸).
+const MARGIN_CAP_SLACK: f64 = 1e-6;
+
 fn score(r: &LmiResult) -> f64 {
     if matches!(r.status, LmiStatus::Solved | LmiStatus::AlmostSolved) && r.margin.is_finite() {
         r.margin
@@ -203,30 +209,40 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
     let mut iterations = 0u32;
     let mut solve_ms = 0.0;
     let t_scale = time_scale(data);
-    let mut eval = |phi2d_rel: f64| {
-        let prob = paper_problem(data, &c, mu1, mu2, phi2d_rel * t_scale);
-        let r = solve_and_certify(NAME, &prob, settings);
+    let solve_at =
+        |phi2d_rel: f64| solve_and_certify(NAME, &paper_problem(data, &c, mu1, mu2, phi2d_rel * t_scale), settings);
+    let mut count = |r: &LmiResult| {
         solves += 1;
         iterations = iterations.saturating_add(r.iterations);
         solve_ms += r.solve_ms;
-        r
     };
     let (lo, hi) = (settings.phi2d_min.ln(), settings.phi2d_max.ln());
     let npts = settings.phi2d_grid_points;
     let grid: Vec<f64> =
         (0..npts).map(|k| if npts == 1 { lo } else { lo + (hi - lo) * k as f64 / (npts - 1) as f64 }).collect();
+    // The grid's solves are independent: on rayon's pool, read back in grid order, so the
+    // choice below (and the whole result) does not depend on the thread count.
+    let scan: Vec<LmiResult> = grid.par_iter().map(|&u| solve_at(u.exp())).collect();
     let mut best: Option<(f64, f64, LmiResult)> = None; // (score, u, result)
     let mut best_k = 0;
-    for (k, &u) in grid.iter().enumerate() {
-        let r = eval(u.exp());
+    for (k, (&u, r)) in grid.iter().zip(scan).enumerate() {
+        count(&r);
         let s = score(&r);
         if best.as_ref().is_none_or(|b| s > b.0) {
             best = Some((s, u, r));
             best_k = k;
         }
     }
-    // Golden-section refinement on u = ln φ2d in the bracket around the best grid point.
-    if npts >= 2 && settings.phi2d_refine_iters > 0 {
+    let mut eval = |phi2d_rel: f64| {
+        let r = solve_at(phi2d_rel);
+        count(&r);
+        r
+    };
+    // Golden-section refinement on u = ln φ2d in the bracket around the best grid point —
+    // unless the grid already reached the margin program's cap t ≤ 1 ([`super::solve`]):
+    // no φ2d can give more, and the refinement would only trade rounding.
+    let at_cap = best.as_ref().is_some_and(|b| b.0 >= 1.0 - MARGIN_CAP_SLACK);
+    if npts >= 2 && settings.phi2d_refine_iters > 0 && !at_cap {
         let (mut a, mut b) = (grid[best_k.saturating_sub(1)], grid[(best_k + 1).min(npts - 1)]);
         let g = (5f64.sqrt() - 1.0) / 2.0;
         let mut x1 = b - g * (b - a);
@@ -267,11 +283,16 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
     r.notes.splice(0..0, c.notes);
     r.notes.push(PAPER_37.into());
     r.notes.push(format!(
-        "φ2d searched on a log grid T·[{:.1e}, {:.1e}] ({} points, data time scale T = {:.4e} s) then golden-section refined; best φ2d = {:.6e} s",
+        "φ2d searched on a log grid T·[{:.1e}, {:.1e}] ({} points, data time scale T = {:.4e} s) then {}; best φ2d = {:.6e} s",
         settings.phi2d_min,
         settings.phi2d_max,
         npts,
         t_scale,
+        if at_cap {
+            "not refined (the grid reached the margin program's cap t = 1)"
+        } else {
+            "golden-section refined"
+        },
         u.exp() * t_scale
     ));
     r.iterations = iterations;
@@ -406,6 +427,41 @@ mod tests {
         let bad = sliding_paper(&scalar(1.0, 0.97), mu1, 1.1, &s);
         assert!(bad.is_infeasible(), "{bad:?}");
         assert!(ok.notes.iter().any(|n| n.contains("printed (37)")));
+    }
+
+    /// With |b| ≪ a the unscaled margin above, (2a − 2|b|√μ1)/(a²μ1b²)^(1/4), is far beyond
+    /// the program's cap (a = 1, b = 0.01, μ1 = 1.1: 19.3 > 1), so the best grid point sits
+    /// at the cap t = 1 and the φ2d search ends with the grid (25 solves, no refinement).
+    #[test]
+    fn paper_37_at_the_margin_cap_ends_with_the_grid() {
+        let s = LmiSettings::default();
+        let mu1: f64 = 1.1;
+        assert!((2.0 - 2.0 * 0.01 * mu1.sqrt()) / (mu1 * 1e-4f64).powf(0.25) > 19.0);
+        let r = sliding_paper(&scalar(1.0, 0.01), mu1, 1.1, &s);
+        assert!(r.is_feasible(), "{r:?}");
+        assert!(r.margin >= 1.0 - MARGIN_CAP_SLACK && r.margin <= 1.0 + 1e-9, "t* = {}", r.margin);
+        assert_eq!(r.params["solves"], s.phi2d_grid_points as f64);
+        assert!(r.notes.iter().any(|n| n.contains("not refined")), "{:?}", r.notes);
+        // Below the cap the refinement runs: 25 grid points, 2 + 12 golden-section solves.
+        let below = sliding_paper(&scalar(1.0, 0.9), mu1, 1.1, &s);
+        assert!(below.margin < 0.5);
+        assert_eq!(below.params["solves"], (s.phi2d_grid_points + 2 + s.phi2d_refine_iters) as f64);
+    }
+
+    /// The φ2d grid is solved on rayon's pool: one thread and three give the same result.
+    #[test]
+    fn paper_37_does_not_depend_on_the_thread_count() {
+        let s = LmiSettings::default();
+        let data = scalar(1.0, 0.9);
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            pool.install(|| sliding_paper(&data, 1.1, 1.1, &s))
+        };
+        let (one, three) = (run(1), run(3));
+        assert_eq!(one.margin.to_bits(), three.margin.to_bits());
+        assert_eq!(one.params, three.params);
+        assert_eq!(one.variables, three.variables);
+        assert_eq!((one.status, one.iterations), (three.status, three.iterations));
     }
 
     #[test]
