@@ -29,14 +29,49 @@ pub fn svd_bounded(m: DMatrix<f64>, compute_u: bool, compute_v: bool) -> Option<
 
 /// Spectral norm ‖M‖₂ (largest singular value); 0 for an empty matrix.
 ///
+/// A vector's is its Euclidean length; a matrix with two rows or two columns has the closed
+/// form σ₁² = λmax(G) = (a + d)/2 + √(((a − d)/2)² + b²) of its 2 × 2 Gram matrix
+/// G = [a b; b d] (sums of products, no cancellation in a, d, and |δb| ≤ ε√(ad) ≤ ελmax,
+/// so σ₁ to a few ulps); larger matrices go through the SVD. These are the sizes of the
+/// design's inner loops (Route B evaluates ‖J‖, ‖Jd‖, ‖F‖ of small plants thousands of
+/// times), where the SVD's allocations dominated.
+///
 /// ```
 /// use nalgebra::dmatrix;
 /// let m = dmatrix![3.0, 0.0; 0.0, -4.0];
 /// assert!((ftsmc_studio::linalg::norm2(&m) - 4.0).abs() < 1e-12);
+/// // [1 2; 3 4]: the Gram matrix is [10 14; 14 20], so σ₁² = 15 + √(25 + 196).
+/// let m = dmatrix![1.0, 2.0; 3.0, 4.0];
+/// assert!((ftsmc_studio::linalg::norm2(&m) - (15.0 + 221f64.sqrt()).sqrt()).abs() < 1e-14);
 /// ```
 pub fn norm2(m: &DMatrix<f64>) -> f64 {
-    if m.nrows() == 0 || m.ncols() == 0 {
+    let (r, c) = m.shape();
+    if r == 0 || c == 0 {
         return 0.0;
+    }
+    if !all_finite(m) {
+        return f64::INFINITY;
+    }
+    if r == 1 || c == 1 {
+        let v = m.norm();
+        if v.is_finite() {
+            return v;
+        }
+    } else if r == 2 || c == 2 {
+        // G = MᵀM (two columns) or MMᵀ (two rows).
+        let (a, b, d) = if c == 2 {
+            let (x, y) = (m.column(0), m.column(1));
+            (x.norm_squared(), x.dot(&y), y.norm_squared())
+        } else {
+            let (x, y) = (m.row(0), m.row(1));
+            (x.norm_squared(), x.dot(&y), y.norm_squared())
+        };
+        let h = 0.5 * (a - d);
+        let v = (0.5 * (a + d) + (h * h + b * b).sqrt()).sqrt();
+        // Squares of entries beyond ~1e154 overflow: the SVD then.
+        if v.is_finite() {
+            return v;
+        }
     }
     singular_values(m).first().copied().unwrap_or(0.0)
 }
@@ -314,6 +349,30 @@ pub fn from_rows(rows: &[Vec<f64>]) -> Result<DMatrix<f64>, String> {
 
 #[cfg(test)]
 mod tests {
+    /// The closed forms of `norm2` (vectors, two rows or two columns) against nalgebra's SVD
+    /// on seeded random matrices of every such shape up to 7, entries spread over 12 decades.
+    #[test]
+    fn norm2_closed_forms_agree_with_the_svd() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut checked = 0;
+        for _ in 0..50 {
+            for (r, c) in (1..=7).flat_map(|k| [(1, k), (k, 1), (2, k), (k, 2)]) {
+                let scale = 10f64.powi(rng.random_range(-6..6));
+                let m = DMatrix::from_fn(r, c, |_, _| scale * rng.random_range(-1.0..1.0));
+                let svd = nalgebra::SVD::new(m.clone(), false, false).singular_values.max();
+                let ours = norm2(&m);
+                assert!((ours - svd).abs() <= 1e-14 * svd, "{r}×{c}: {ours} vs {svd}");
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 50 * 28);
+        // Entries whose squares overflow still get the SVD's finite answer.
+        let big = DMatrix::from_row_slice(2, 2, &[1e200, 0.0, 0.0, -3e200]);
+        assert!((norm2(&big) / 3e200 - 1.0).abs() < 1e-14);
+        assert_eq!(norm2(&DMatrix::from_row_slice(1, 2, &[f64::NAN, 1.0])), f64::INFINITY);
+    }
+
     use super::*;
     use nalgebra::dmatrix;
 

@@ -251,7 +251,7 @@ fn schemas() -> Value {
     m.insert("LmiResult".into(), json!({ "type": "object", "description": "One LMI criterion: solver outcome, margin t*, independent certificate check",
             "required": ["criterion", "status", "feasible", "decided", "certificate_agrees"],
             "properties": {
-                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "status": { "type": "string", "description": "solved, almost_solved, …, invalid_input" },
+                "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "criterion": { "type": "string" }, "status": { "type": "string", "description": "solved, almost_solved, …, feasible_point (stopped once the point certified feasibility: the margin is a lower bound), invalid_input" },
                 "feasible": { "type": ["boolean", "null"], "description": "true: certified; false: decided infeasible; null: undecided (a solve stopped by a limit, reduced accuracy, or a disagreeing check)" },
                 "decided": { "type": "boolean" },
                 "solver": { "enum": ["ipm", "clarabel", null], "description": "the solver whose point is reported and checked; null when none ran" },
@@ -302,7 +302,8 @@ fn schemas() -> Value {
             "phi2d_refine_iters": { "type": "integer", "minimum": 0, "maximum": 100 }, "verbose": { "type": "boolean" },
             "solver": { "enum": ["ipm", "clarabel"], "default": "ipm", "description": "the solver of the margin program: the studio's interior-point method on the Schur complement of the LMI structure (falls back to clarabel on a numerical failure) or clarabel" },
             "kkt_solver": { "enum": ["faer", "qdldl"], "default": "faer", "description": "clarabel's sparse LDLᵀ of the KKT systems (direct_solve_method), when clarabel solves" },
-            "kkt_threads": { "type": "integer", "minimum": 0, "maximum": 256, "default": 1, "description": "threads inside one factorisation (0 = all cores); searches already run independent solves in parallel" } } }));
+            "kkt_threads": { "type": "integer", "minimum": 0, "maximum": 256, "default": 1, "description": "threads inside one factorisation (0 = all cores); searches already run independent solves in parallel" },
+            "stop_when_certified": { "type": "boolean", "default": false, "description": "stop the interior-point method once its point certifies feasibility (status feasible_point, the margin a lower bound on t*); infeasible and undecided verdicts are unchanged" } } }));
     m.insert("LmiRequest".into(), json!({ "oneOf": [
             { "type": "object", "additionalProperties": false, "required": ["criterion", "A", "Ad"], "description": "Delay-independent LK stability of x' = A x + Ad x(t − d(t))",
               "properties": { "criterion": { "const": "delay_independent" }, "A": matrix_ref, "Ad": matrix_ref,

@@ -21,10 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use super::exact::{ExactMap, exact_map};
 use super::request::TauD;
-use crate::lmi::{
-    self, CertifiedIntervals, Claim, DelayRate, LmiSettings, SlidingData, certified_intervals,
-    certified_intervals_pruned,
-};
+use crate::lmi::intervals::certified_intervals_deciding;
+use crate::lmi::{self, CertifiedIntervals, Claim, DelayRate, LmiSettings, SlidingData};
 
 /// Settings of a delay chart.
 #[derive(Debug, Clone, PartialEq)]
@@ -124,7 +122,7 @@ fn compare(map: &ExactMap, c: &CertifiedIntervals) -> Coverage {
 }
 
 /// Delays no sound criterion can certify, read off the exact map of the constant delay: the
-/// searches skip them ([`certified_intervals_pruned`]). A boundary of the stable set counts
+/// searches skip them ([`lmi::certified_intervals_pruned`]). A boundary of the stable set counts
 /// with a slack of `tol_secs + 10⁻⁶·h`, so a delay the crossing computation places just
 /// outside the stable set by rounding is still solved. Without a decided map nothing is
 /// skipped. For a time-varying delay (τD > 0 or an unknown rate) the same map rules out
@@ -163,13 +161,15 @@ impl Uncertifiable {
         !self.stable.iter().any(|&(lo, hi)| h > lo - s && h < hi + s)
     }
 
-    /// [`Claim::UpTo`]: [0, h] reaches past the first unstable delay.
+    /// [`Claim::UpTo`]: [0, h] reaches past the first unstable delay. When the system is not
+    /// stable at delay 0 (no stable interval starts there: decided from the roots of
+    /// det(sI − A − Ad), not from a crossing), [0, h] holds an unstable delay for every h, and
+    /// no slack applies.
     fn up_to(&self, h: f64) -> bool {
-        let first_unstable = match self.stable.first() {
-            Some(&(lo, hi)) if lo <= self.slack(0.0) => hi,
-            _ => 0.0,
-        };
-        h >= first_unstable + self.slack(h)
+        match self.stable.first() {
+            Some(&(lo, hi)) if lo <= self.slack(0.0) => h >= hi + self.slack(h),
+            _ => true,
+        }
     }
 }
 
@@ -190,36 +190,40 @@ pub fn max_delay_jensen(
     })
 }
 
-/// The search of one criterion, skipping what `skip` rules out.
+/// The search of one criterion `f(h, settings)`, skipping what `skip` rules out: the scan
+/// and bisection points in decide mode ([`LmiSettings::stop_when_certified`]), the reported
+/// results with the chart's settings ([`lmi::intervals::certified_intervals_deciding`]).
 fn search(
     name: &str,
     claim: Claim,
     spec: &ChartSpec,
     skip: Option<&Uncertifiable>,
-    f: &(dyn Fn(f64) -> lmi::LmiResult + Sync),
+    f: &(dyn Fn(f64, &LmiSettings) -> lmi::LmiResult + Sync),
 ) -> CertifiedIntervals {
     let (d_cap, tol, grid) = (spec.d_cap, spec.tol_secs, spec.grid);
-    match skip {
-        None => certified_intervals(name, claim, d_cap, tol, grid, f),
-        Some(u) => match claim {
-            Claim::UpTo => certified_intervals_pruned(name, claim, d_cap, tol, grid, f, &|h| u.up_to(h)),
-            Claim::Exactly => certified_intervals_pruned(name, claim, d_cap, tol, grid, f, &|h| u.exactly(h)),
-        },
-    }
+    let deciding = LmiSettings { stop_when_certified: true, ..spec.lmi.clone() };
+    let decide = |h: f64| f(h, &deciding);
+    let optimal = |h: f64| f(h, &spec.lmi);
+    let uncertifiable = |h: f64| match (skip, claim) {
+        (None, _) => false,
+        (Some(u), Claim::UpTo) => u.up_to(h),
+        (Some(u), Claim::Exactly) => u.exactly(h),
+    };
+    certified_intervals_deciding(name, claim, d_cap, tol, grid, &decide, &optimal, &uncertifiable)
 }
 
 /// The robust (S-procedure) criteria for the uncertain sliding motion `data` (its nominal
 /// part is the chart's A, Ad, so the exact map's unstable delays are uncertifiable too).
 fn robust_entries(data: &SlidingData, spec: &ChartSpec, skip: Option<&Uncertifiable>) -> [CertifiedIntervals; 2] {
-    let (rate, s) = (spec.rate, &spec.lmi);
+    let rate = spec.rate;
     let (jensen, wirtinger) = rayon::join(
         || {
-            search("robust_jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
+            search("robust_jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h, s| {
                 lmi::robust_jensen_rcc_time_varying_delay(data, h, rate, s)
             })
         },
         || {
-            search("robust_wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h| {
+            search("robust_wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h, s| {
                 lmi::robust_wirtinger_rcc_time_varying_delay(data, h, rate, s)
             })
         },
@@ -273,7 +277,7 @@ pub fn with_robust(mut chart: DelayChart, data: &SlidingData, spec: &ChartSpec) 
 /// uncertainty, same A, Ad) the robust criteria are added.
 pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingData>, spec: &ChartSpec) -> DelayChart {
     let started = std::time::Instant::now();
-    let (rate, d_cap, tol, s) = (spec.rate, spec.d_cap, spec.tol_secs, &spec.lmi);
+    let (rate, d_cap, tol) = (spec.rate, spec.d_cap, spec.tol_secs);
     let constant = rate == DelayRate::Bounded(0.0);
     let exact = if constant {
         match exact_map(a, ad, d_cap) {
@@ -289,21 +293,25 @@ pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingD
     let skip = Uncertifiable::for_chart(&exact, a, ad, d_cap, tol);
     let skip = skip.as_ref();
     // The criteria's searches are independent: on rayon's pool, read back in this order.
-    type Solve<'a> = Box<dyn Fn(f64) -> lmi::LmiResult + Sync + 'a>;
+    type Solve<'a> = Box<dyn Fn(f64, &LmiSettings) -> lmi::LmiResult + Sync + 'a>;
     let mut criteria: Vec<(&str, Claim, Solve<'_>)> = Vec::new();
     if constant {
-        criteria.push(("jensen_constant_delay", Claim::UpTo, Box::new(|h| lmi::jensen_constant(a, ad, h, s))));
-        criteria.push(("wirtinger_constant_delay", Claim::Exactly, Box::new(|h| lmi::wirtinger_constant(a, ad, h, s))));
+        criteria.push(("jensen_constant_delay", Claim::UpTo, Box::new(|h, s| lmi::jensen_constant(a, ad, h, s))));
+        criteria.push((
+            "wirtinger_constant_delay",
+            Claim::Exactly,
+            Box::new(|h, s| lmi::wirtinger_constant(a, ad, h, s)),
+        ));
     }
     criteria.push((
         "jensen_rcc_time_varying_delay",
         Claim::UpTo,
-        Box::new(|h| lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)),
+        Box::new(|h, s| lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)),
     ));
     criteria.push((
         "wirtinger_rcc_time_varying_delay",
         Claim::UpTo,
-        Box::new(|h| lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)),
+        Box::new(|h, s| lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)),
     ));
     let (mut certified, robust): (Vec<CertifiedIntervals>, Option<[CertifiedIntervals; 2]>) = rayon::join(
         || criteria.par_iter().map(|(name, claim, f)| search(name, *claim, spec, skip, f.as_ref())).collect(),

@@ -325,6 +325,11 @@ pub fn certify(criterion: &str, p: &LmiProblem, sol: Solution, settings: &LmiSet
             "the returned point passes the independent check (max eigenvalue {:.3e}) although the solver reports t* = {:.3e} ≤ tol: undecided",
             max_eig, sol.margin
         ));
+    } else if sol.status == LmiStatus::FeasiblePoint && check_certifies {
+        notes.push(format!(
+            "the returned point is certified by the independent check (max eigenvalue {:.3e}, {:.3e} on the equilibrated problem): feasible",
+            max_eig, sol.scaled_max_eig
+        ));
     } else if ran && !solved && check_certifies {
         notes.push(format!(
             "solver status {}, but the returned point is certified by the independent check (max eigenvalue {:.3e}, {:.3e} on the equilibrated problem): feasible",

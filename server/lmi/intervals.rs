@@ -22,6 +22,15 @@
 //! end is always a tested, certified delay (the certified side of the bracket), found to
 //! `min(tol_secs, 2.5·10⁻⁴·h)`.
 //!
+//! **Decide, then report.** [`certified_intervals_deciding`] takes two solves of the
+//! criterion: the scan and bisection points only need a verdict, so they may stop at the
+//! first iterate that proves feasibility ([`super::LmiSettings::stop_when_certified`]: status
+//! `feasible_point`, independently checked like every point); the cap of a [`Claim::UpTo`]
+//! search and every reported `result` are solved to optimality. A decide-mode solve stops
+//! early only on a proof of feasibility, so the verdicts — and the intervals — are those of
+//! solving every point to optimality (the delay chart: 2–3× fewer iterations on a certified
+//! scan point, e.g. 4 instead of 12).
+//!
 //! **What an interval means.** For [`Claim::UpTo`], exactly what it says. For
 //! [`Claim::Exactly`], every delay tested inside the interval (the grid points and the
 //! refinement points, at most d_cap/grid apart) is certified; delays between tested points
@@ -98,10 +107,37 @@ pub struct CertifiedIntervals {
 /// Default grid of the scan.
 pub const DEFAULT_GRID: usize = 40;
 
-/// The criterion's solve and the predicate of delays it cannot certify.
+/// The criterion's solves and the predicate of delays it cannot certify.
 struct Criterion<'a> {
+    /// The solve of a delay the search only needs decided (scan and bisection points).
     solve: &'a (dyn Fn(f64) -> LmiResult + Sync),
+    /// The solve of a reported result, to optimality.
+    optimal: &'a (dyn Fn(f64) -> LmiResult + Sync),
     known_uncertifiable: &'a (dyn Fn(f64) -> bool + Sync),
+}
+
+impl Criterion<'_> {
+    /// `r` (the result at h) as reported: solved again to optimality when the decide-mode
+    /// solve stopped at its first certifying point ([`super::LmiStatus::FeasiblePoint`]). The
+    /// optimum is at least that point's margin, so it is feasible too; should the optimal
+    /// solve not confirm it (numerical trouble), the certified point is kept, with a note.
+    fn reported(&self, tally: &mut Tally, h: f64, r: LmiResult) -> LmiResult {
+        if r.status != super::LmiStatus::FeasiblePoint {
+            return r;
+        }
+        let full = (self.optimal)(h);
+        tally.add(h, &full);
+        if full.is_feasible() {
+            full
+        } else {
+            let mut r = r;
+            r.notes.push(format!(
+                "the solve to optimality at h = {h} did not confirm this point ({}): the certified point is reported",
+                full.status
+            ));
+            r
+        }
+    }
 }
 
 struct Tally {
@@ -206,7 +242,28 @@ pub fn certified_intervals_pruned(
     f: &(dyn Fn(f64) -> LmiResult + Sync),
     known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
 ) -> CertifiedIntervals {
-    let crit = Criterion { solve: f, known_uncertifiable };
+    certified_intervals_deciding(criterion, claim, d_cap, tol_secs, grid, f, f, known_uncertifiable)
+}
+
+/// [`certified_intervals_pruned`] with two solves of the criterion: `decide` for the scan and
+/// bisection points, whose results only decide whether a delay is certified (typically with
+/// [`super::LmiSettings::stop_when_certified`]), and `optimal` for the cap of a
+/// [`Claim::UpTo`] search and for every reported result (`result`). The intervals are those
+/// of [`certified_intervals_pruned`] with `optimal` for both whenever the two decide every
+/// delay alike — a decide-mode solve stops early only on a point that proves feasibility,
+/// which the optimal solve can only improve.
+#[allow(clippy::too_many_arguments)]
+pub fn certified_intervals_deciding(
+    criterion: &str,
+    claim: Claim,
+    d_cap: f64,
+    tol_secs: f64,
+    grid: usize,
+    decide: &(dyn Fn(f64) -> LmiResult + Sync),
+    optimal: &(dyn Fn(f64) -> LmiResult + Sync),
+    known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
+) -> CertifiedIntervals {
+    let crit = Criterion { solve: decide, optimal, known_uncertifiable };
     let f = &crit;
     let started = std::time::Instant::now();
     let grid = grid.clamp(2, 10_000);
@@ -242,7 +299,7 @@ pub fn certified_intervals_pruned(
     if claim == Claim::UpTo && (f.known_uncertifiable)(d_cap) {
         tally.skipped += 1;
     } else if claim == Claim::UpTo {
-        let at_cap = (f.solve)(d_cap);
+        let at_cap = (f.optimal)(d_cap);
         tally.add(d_cap, &at_cap);
         if at_cap.is_feasible() {
             out.intervals.push([0.0, d_cap]);
@@ -294,11 +351,11 @@ pub fn certified_intervals_pruned(
             let (hi, r) = upper_end(f, &mut tally, &mut out, (hs[k], scan[k].clone()), next(k), tol_secs);
             out.intervals.push([0.0, hi]);
             out.h_max = hi;
-            out.result = r;
+            out.result = f.reported(&mut tally, hi, r);
         }
         Claim::Exactly => {
             let mut k = 0;
-            let mut last: Option<LmiResult> = None;
+            let mut last: Option<(f64, LmiResult)> = None;
             while k < hs.len() {
                 if !ok[k] {
                     k += 1;
@@ -315,11 +372,11 @@ pub fn certified_intervals_pruned(
                 };
                 let (hi, r) = upper_end(f, &mut tally, &mut out, (hs[k], scan[k].clone()), next(k), tol_secs);
                 out.intervals.push([lo, hi]);
-                last = Some(r);
+                last = Some((hi, r));
                 k += 1;
             }
             match last {
-                Some(r) => out.result = r,
+                Some((hi, r)) => out.result = f.reported(&mut tally, hi, r),
                 None => {
                     out.result = first_solved;
                     out.notes.push(format!("no delay certified (smallest tried: {:.4e} s)", hs[0]));
@@ -410,6 +467,51 @@ mod tests {
             jensen_constant(&dmatrix![-1.0], &dmatrix![0.5], h, &s)
         });
         assert!(r.intervals.is_empty() && r.solves == 0 && r.notes[0].contains("tol_secs"), "{r:?}");
+    }
+
+    /// Deciding the scan and bisection points in decide mode gives the intervals, ends and
+    /// reported certificate of solving every point to optimality — on the scalar pure delay
+    /// (Jensen, [0, h] up to √2) and on the plant of Gu et al. (Wirtinger, an interval inside
+    /// (0.1002, 1.7178)) — in fewer interior-point iterations; the reported result is solved
+    /// to optimality (`solved`, not `feasible_point`).
+    #[test]
+    fn deciding_scan_points_keeps_every_interval() {
+        use std::sync::atomic::{AtomicU32, Ordering};
+        let s = LmiSettings::default();
+        let d = LmiSettings { stop_when_certified: true, ..s.clone() };
+        let pure = (dmatrix![0.0], dmatrix![-1.0], Claim::UpTo, 4.0);
+        let gu = (dmatrix![0.0, 1.0; -2.0, 0.1], dmatrix![0.0, 0.0; 1.0, 0.0], Claim::Exactly, 3.0);
+        for (a, ad, claim, d_cap) in [pure, gu] {
+            let solve = |h: f64, st: &LmiSettings, n: &AtomicU32| {
+                let r = if claim == Claim::UpTo {
+                    jensen_constant(&a, &ad, h, st)
+                } else {
+                    wirtinger_constant(&a, &ad, h, st)
+                };
+                n.fetch_add(r.iterations, Ordering::Relaxed);
+                r
+            };
+            let (n_full, n_deciding) = (AtomicU32::new(0), AtomicU32::new(0));
+            let full = certified_intervals("c", claim, d_cap, 1e-3, 24, &|h| solve(h, &s, &n_full));
+            let deciding = certified_intervals_deciding(
+                "c",
+                claim,
+                d_cap,
+                1e-3,
+                24,
+                &|h| solve(h, &d, &n_deciding),
+                &|h| solve(h, &s, &n_deciding),
+                &|_| false,
+            );
+            assert!(!full.intervals.is_empty());
+            assert_eq!(deciding.intervals, full.intervals, "{claim:?}");
+            assert_eq!(deciding.h_max.to_bits(), full.h_max.to_bits());
+            assert_eq!(deciding.first_uncertified.map(f64::to_bits), full.first_uncertified.map(f64::to_bits));
+            assert_eq!(deciding.result.status, crate::lmi::LmiStatus::Solved);
+            assert_eq!(deciding.result.margin.to_bits(), full.result.margin.to_bits());
+            let (nf, nd) = (n_full.load(Ordering::Relaxed), n_deciding.load(Ordering::Relaxed));
+            assert!(nd < nf, "{claim:?}: {nd} iterations deciding vs {nf}");
+        }
     }
 
     /// The grid scan runs on rayon's pool: on 1 thread and on 4 the search gives the same

@@ -563,8 +563,21 @@ impl MarginProgram {
     fn schur(&self, x: &[DMatrix<f64>], z: &[DMatrix<f64>], d: &[f64]) -> DMatrix<f64> {
         let m = self.m;
         let mut mm = DMatrix::<f64>::zeros(m, m);
-        // Pairs of halves, stacked per (variable, variable, transposition) over every block.
+        // Pairs of halves, stacked per (variable, variable, transposition) over every block;
+        // each stack's length is counted first, so that it is allocated once.
         let mut stacks: Vec<PairStack> = Vec::new();
+        let mut counts: Vec<((usize, bool, usize, bool), usize)> = Vec::new();
+        for b in &self.blocks {
+            for h in &b.halves {
+                for g in b.halves.iter().filter(|g| h.var <= g.var) {
+                    let key = (h.var, h.transposed, g.var, g.transposed);
+                    match counts.iter_mut().find(|c| c.0 == key) {
+                        Some(c) => c.1 += 1,
+                        None => counts.push((key, 1)),
+                    }
+                }
+            }
+        }
         for ((b, xk), zk) in self.blocks.iter().zip(x).zip(z) {
             let xu: Vec<DMatrix<f64>> = b.halves.iter().map(|h| xk.columns(h.row_off, h.u.nrows()) * &h.u).collect();
             let zu: Vec<DMatrix<f64>> = b.halves.iter().map(|h| zk.columns(h.row_off, h.u.nrows()) * &h.u).collect();
@@ -581,14 +594,15 @@ impl MarginProgram {
                     let st = match stacks.iter().position(|s| s.key == key) {
                         Some(i) => &mut stacks[i],
                         None => {
+                            let pairs = counts.iter().find(|c| c.0 == key).map_or(1, |c| c.1);
                             stacks.push(PairStack {
                                 key,
                                 q_h: pm.nrows(),
                                 q_g: qm.nrows(),
                                 p_rows: pm.len(),
                                 q_rows: qm.len(),
-                                p: Vec::new(),
-                                q: Vec::new(),
+                                p: Vec::with_capacity(pairs * pm.len()),
+                                q: Vec::with_capacity(pairs * qm.len()),
                             });
                             let last = stacks.len() - 1;
                             &mut stacks[last]
@@ -719,6 +733,40 @@ impl DenseCholesky {
         let mut buf = MemBuffer::new(llt::solve::solve_in_place_scratch::<f64>(n, 1, Par::Seq));
         llt::solve::solve_in_place(l, r, Par::Seq, MemStack::new(&mut buf));
     }
+}
+
+/// Whether `m + a·d` (symmetric, lower triangle read) is numerically positive definite: an
+/// unpivoted Cholesky factorisation of it in `buf` (same shape) succeeds, every pivot > 0 —
+/// the test `nalgebra::Cholesky::new` makes, without allocating.
+fn positive_definite(buf: &mut DMatrix<f64>, m: &DMatrix<f64>, d: &DMatrix<f64>, a: f64) -> bool {
+    let n = m.nrows();
+    let (ms, ds) = (m.as_slice(), d.as_slice());
+    let b = buf.as_mut_slice();
+    for j in 0..n {
+        for i in j..n {
+            b[j * n + i] = ms[j * n + i] + a * ds[j * n + i];
+        }
+    }
+    for j in 0..n {
+        // Column j of L: b[j*n + i] for i ≥ j, after the updates of columns 0..j.
+        let mut pivot = b[j * n + j];
+        for k in 0..j {
+            pivot -= b[k * n + j] * b[k * n + j];
+        }
+        if !(pivot > 0.0) {
+            return false;
+        }
+        let l = pivot.sqrt();
+        b[j * n + j] = l;
+        for i in j + 1..n {
+            let mut v = b[j * n + i];
+            for k in 0..j {
+                v -= b[k * n + i] * b[k * n + j];
+            }
+            b[j * n + i] = v / l;
+        }
+    }
+    true
 }
 
 /// `½(A + Aᵀ)`.
@@ -860,9 +908,12 @@ impl MarginProgram {
     ) -> (f64, f64) {
         let shrink = |start: f64, m: &[DMatrix<f64>], dm: &[DMatrix<f64>]| {
             let mut a = start.min(reach);
+            // One buffer per block for every attempt (the attempts allocate nothing).
+            let mut buf = DMatrix::zeros(0, 0);
             for (mk, dk) in m.iter().zip(dm) {
+                buf.resize_mut(mk.nrows(), mk.ncols(), 0.0);
                 let mut tries = 0;
-                while tries < 400 && Cholesky::new(mk + dk * a).is_none() {
+                while tries < 400 && !positive_definite(&mut buf, mk, dk, a) {
                     a *= q;
                     tries += 1;
                 }
@@ -942,6 +993,10 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
     }
     let nu = (prog.blocks.iter().map(|b| b.dim).sum::<usize>() + prog.lp.len()) as f64;
     let tol = settings.solver_tol;
+    // Decide mode: a margin this far above the feasibility tolerance (as `certify` measures
+    // it on this equilibrated problem) already proves feasibility.
+    let certified_at =
+        if settings.stop_when_certified { 10.0 * settings.margin_tol * p.typical_scale() } else { f64::INFINITY };
     let mut b = vec![0.0; prog.m];
     b[prog.t] = 1.0;
 
@@ -969,6 +1024,15 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         let gap_ok = gap <= tol * t.abs().max(1.0);
         if pinf_rel <= tol && gap_ok {
             status = LmiStatus::Solved;
+            break;
+        }
+        // Every iterate is strictly feasible (S ≻ 0 recomputed from y), so its t is a margin
+        // the point attains.
+        if t > certified_at {
+            status = LmiStatus::FeasiblePoint;
+            note = Some(format!(
+                "stopped at iteration {iterations} once the point certified feasibility (decide mode): t = {t:.3e} > {certified_at:.1e} is a lower bound on t*, not the optimum"
+            ));
             break;
         }
         // The end game stalls when the Schur complement is too ill-conditioned for the
@@ -1218,6 +1282,29 @@ mod tests {
         }
     }
 
+    /// The allocation-free positive-definiteness test of the step lengths decides as
+    /// nalgebra's Cholesky factorisation on M + aD for random symmetric M, D and a spread of
+    /// a (both sides of the boundary), sizes 1 … 9.
+    #[test]
+    fn the_step_length_test_agrees_with_a_cholesky_factorisation() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (mut agree, mut pd, mut not_pd) = (0, 0, 0);
+        for n in 1..=9 {
+            let m = random_pd(&mut rng, n);
+            let raw = random(&mut rng, n, n);
+            let d = (&raw + raw.transpose()) * 0.5;
+            let mut buf = DMatrix::zeros(n, n);
+            for k in 0..40 {
+                let a = 0.05 * k as f64;
+                let theirs = Cholesky::new(&m + &d * a).is_some();
+                assert_eq!(positive_definite(&mut buf, &m, &d, a), theirs, "n = {n}, a = {a}");
+                agree += 1;
+                if theirs { pd += 1 } else { not_pd += 1 }
+            }
+        }
+        assert!(agree == 360 && pd > 50 && not_pd > 50, "{pd} positive definite, {not_pd} not");
+    }
+
     /// The Schur complement formed from the terms equals its definition
     /// M_ij = Σ_k tr(F_{k,i} X_k F_{k,j} Z_k) + Σ_l g_li d_l g_lj with every F_{k,i} assembled
     /// densely, at random positive-definite X_k, Z_k and positive d.
@@ -1254,6 +1341,27 @@ mod tests {
         let u = solve_margin_program(&lyapunov(dmatrix![0.5, 1.0; 0.0, -1.0]), &LmiSettings::default());
         assert_eq!(u.status, LmiStatus::Solved, "{:?}", u.notes);
         assert!(u.margin.abs() < 1e-7, "t* = {}", u.margin);
+    }
+
+    /// Decide mode: on A = diag(−1, −2) (t* = 1 at P = I, above) the solve stops early with
+    /// `feasible_point`, a margin in (10·margin_tol, 1] and fewer iterations, and the full
+    /// certification makes it feasible; on the unstable A of the test above (t* = 0) nothing
+    /// certifies, the solve runs to the end and is the same infeasible verdict.
+    #[test]
+    fn decide_mode_stops_at_the_first_certifying_point_only() {
+        let decide = LmiSettings::builder().stop_when_certified(true).build();
+        let p = lyapunov(dmatrix![-1.0, 0.0; 0.0, -2.0]);
+        let full = solve_margin_program(&p, &LmiSettings::default());
+        let early = solve_margin_program(&p, &decide);
+        assert_eq!(early.status, LmiStatus::FeasiblePoint, "{:?}", early.notes);
+        assert!(early.margin > 10.0 * decide.margin_tol && early.margin <= 1.0 + 1e-9, "t = {}", early.margin);
+        assert!(early.iterations < full.iterations, "{} vs {}", early.iterations, full.iterations);
+        let r = crate::lmi::solve_and_certify("lyap", &p, &decide);
+        assert!(r.is_feasible() && r.status == LmiStatus::FeasiblePoint, "{r:?}");
+        let u = lyapunov(dmatrix![0.5, 1.0; 0.0, -1.0]);
+        let (a, b) = (solve_margin_program(&u, &LmiSettings::default()), solve_margin_program(&u, &decide));
+        assert_eq!((b.status, b.iterations, b.margin.to_bits()), (a.status, a.iterations, a.margin.to_bits()));
+        assert!(crate::lmi::solve_and_certify("lyap", &u, &decide).is_infeasible());
     }
 
     /// The solve stops at its iteration limit as `max_iterations` (undecided), with a point

@@ -79,6 +79,10 @@ pub enum LmiStatus {
     InsufficientProgress,
     /// Terminated by a callback.
     CallbackTerminated,
+    /// Stopped on request ([`LmiSettings::stop_when_certified`]) once the iterate was a
+    /// strictly feasible point with a margin well above the tolerance: feasible when the
+    /// independent check confirms it, its margin a lower bound on t*, not the optimum.
+    FeasiblePoint,
     /// The solver did not run.
     Unsolved,
     /// The input (data, model or settings) was rejected before solving; see the notes.
@@ -102,6 +106,7 @@ impl LmiStatus {
             LmiStatus::NumericalError => "numerical_error",
             LmiStatus::InsufficientProgress => "insufficient_progress",
             LmiStatus::CallbackTerminated => "callback_terminated",
+            LmiStatus::FeasiblePoint => "feasible_point",
             LmiStatus::Unsolved => "unsolved",
             LmiStatus::InvalidInput => "invalid_input",
             LmiStatus::SetupError => "setup_error",
@@ -238,6 +243,14 @@ pub struct LmiSettings {
     /// clarabel on the studio's LMIs, `cargo bench --bench lmi`); [`LmiSolver::Clarabel`]
     /// solves the same program with clarabel.
     pub solver: LmiSolver,
+    /// Stop the interior-point method as soon as its iterate attains a margin t above ten
+    /// times the feasibility tolerance: the point then already proves feasibility (checked
+    /// independently, as every point), with status [`LmiStatus::FeasiblePoint`] and a margin
+    /// that is a lower bound on t*. An iterate that never gets there runs to the end as
+    /// usual, so infeasible and undecided verdicts are unchanged. The interval searches
+    /// ([`super::intervals`]) set it for the delays they only need decided and solve every
+    /// reported result to optimality. Default `false`; clarabel ignores it.
+    pub stop_when_certified: bool,
 }
 
 impl Default for LmiSettings {
@@ -257,6 +270,7 @@ impl Default for LmiSettings {
             kkt_solver: KktSolver::Faer,
             kkt_threads: 1,
             solver: LmiSolver::Ipm,
+            stop_when_certified: false,
         }
     }
 }
@@ -345,6 +359,7 @@ impl LmiSettingsBuilder {
     setter!(kkt_solver, KktSolver);
     setter!(kkt_threads, u32);
     setter!(solver, LmiSolver);
+    setter!(stop_when_certified, bool);
 
     /// The settings (validated when used: invalid settings give `invalid_input`).
     pub fn build(self) -> LmiSettings {
