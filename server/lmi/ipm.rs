@@ -178,6 +178,8 @@ pub(crate) struct MarginProgram {
     scalar_kinds: Vec<ScalarKind>,
     blocks: Vec<Block>,
     lp: Vec<LpRow>,
+    /// [`DIRECT_SCHUR_FLOPS`] (the tests set it to exercise both Schur paths).
+    direct_flops: usize,
 }
 
 fn offsets(sizes: &[usize]) -> Vec<usize> {
@@ -438,7 +440,7 @@ impl MarginProgram {
             b.sparse = sparse_map(b, &vars, sparse_limit);
         }
         let scalar_kinds = p.scalar_vars.iter().map(|s| s.kind).collect();
-        Self { m, t, scalar_off, vars, scalar_kinds, blocks, lp }
+        Self { m, t, scalar_off, vars, scalar_kinds, blocks, lp, direct_flops: DIRECT_SCHUR_FLOPS }
     }
 
     /// Number of unknowns (the size of the Schur complement).
@@ -567,7 +569,16 @@ impl MarginProgram {
         // each stack's length is counted first, so that it is allocated once.
         let mut stacks: Vec<PairStack> = Vec::new();
         let mut counts: Vec<((usize, bool, usize, bool), usize)> = Vec::new();
-        for b in &self.blocks {
+        // Small blocks take the direct path from their sparse columns (below); the rest
+        // their halves.
+        let direct: Vec<bool> = self.blocks.iter().map(|b| b.direct_schur(self.direct_flops)).collect();
+        let mut g = Vec::new();
+        for (((b, xk), zk), _) in self.blocks.iter().zip(x).zip(z).zip(&direct).filter(|(_, d)| **d) {
+            if let Some(sp) = &b.sparse {
+                schur_direct(sp, b.dim, xk, zk, &mut mm, &mut g);
+            }
+        }
+        for (b, _) in self.blocks.iter().zip(&direct).filter(|(_, d)| !**d) {
             for h in &b.halves {
                 for g in b.halves.iter().filter(|g| h.var <= g.var) {
                     let key = (h.var, h.transposed, g.var, g.transposed);
@@ -578,7 +589,7 @@ impl MarginProgram {
                 }
             }
         }
-        for ((b, xk), zk) in self.blocks.iter().zip(x).zip(z) {
+        for (((b, xk), zk), _) in self.blocks.iter().zip(x).zip(z).zip(&direct).filter(|(_, d)| !**d) {
             let xu: Vec<DMatrix<f64>> = b.halves.iter().map(|h| xk.columns(h.row_off, h.u.nrows()) * &h.u).collect();
             let zu: Vec<DMatrix<f64>> = b.halves.iter().map(|h| zk.columns(h.row_off, h.u.nrows()) * &h.u).collect();
             for (hi, h) in b.halves.iter().enumerate() {
@@ -622,7 +633,7 @@ impl MarginProgram {
             let (vh, th, vg, tg) = st.key;
             gather_pair(&mut mm, m, &self.vars[vh], th, &self.vars[vg], tg, &t, st.q_h, st.q_g);
         }
-        for ((b, xk), zk) in self.blocks.iter().zip(x).zip(z) {
+        for (((b, xk), zk), _) in self.blocks.iter().zip(x).zip(z).zip(&direct).filter(|(_, d)| !**d) {
             // Scalar columns: M[:, s] = 𝒜_k(X C_s Z).
             for s in &b.scalars {
                 let y = xk * &s.c * zk;
@@ -658,6 +669,49 @@ impl MarginProgram {
             }
         }
         mm
+    }
+}
+
+/// Work (N²·nnz) up to which a block's Schur contributions are formed directly from its
+/// sparse columns ([`schur_direct`]) rather than from pairs of its halves: the tiny blocks of
+/// small plants' criteria and of the variables' bounds (Jensen at n = 2, N = 4: 30 % less
+/// time per solve; Wirtinger, N = 6: 8 %; at N = 10 the two are even, and the observer LMI
+/// (17) at r = 8, N = 16, is faster by halves).
+const DIRECT_SCHUR_FLOPS: usize = 20_000;
+
+impl Block {
+    /// Whether this block's Schur contributions take [`schur_direct`] (work at most `limit`).
+    fn direct_schur(&self, limit: usize) -> bool {
+        self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
+    }
+}
+
+/// Add one block's `M_ij = tr(F_i X F_j Z) = ⟨vec F_i, vec(X F_j Z)⟩` (F symmetric) for
+/// every pair of its y-columns to `mm`, from its sparse columns: `X F_j Z = Σ v·X[:, a] Z[b, :]`
+/// over the nonzeros `F_j[a, b] = v`, then one pass over the nonzeros of each F_i. Work
+/// N²·nnz + m_k·nnz for N = dim, nnz the block's nonzeros, m_k its columns; `g` is scratch.
+fn schur_direct(sp: &SparseMap, n: usize, x: &DMatrix<f64>, z: &DMatrix<f64>, mm: &mut DMatrix<f64>, g: &mut Vec<f64>) {
+    let (xs, zs) = (x.as_slice(), z.as_slice());
+    for (kj, &cj) in sp.cols.iter().enumerate() {
+        g.clear();
+        g.resize(n * n, 0.0);
+        for idx in sp.start[kj]..sp.start[kj + 1] {
+            let (a, b, v) = (sp.rows[idx] % n, sp.rows[idx] / n, sp.vals[idx]);
+            let xa = &xs[a * n..(a + 1) * n];
+            for col in 0..n {
+                let zb = v * zs[col * n + b];
+                if zb == 0.0 {
+                    continue;
+                }
+                for (gv, xv) in g[col * n..(col + 1) * n].iter_mut().zip(xa) {
+                    *gv += xv * zb;
+                }
+            }
+        }
+        for (ki, &ci) in sp.cols.iter().enumerate() {
+            let acc: f64 = (sp.start[ki]..sp.start[ki + 1]).map(|idx| sp.vals[idx] * g[sp.rows[idx]]).sum();
+            mm[(ci, cj)] += acc;
+        }
     }
 }
 
@@ -769,9 +823,16 @@ fn positive_definite(buf: &mut DMatrix<f64>, m: &DMatrix<f64>, d: &DMatrix<f64>,
     true
 }
 
-/// `½(A + Aᵀ)`.
-fn sym(a: &DMatrix<f64>) -> DMatrix<f64> {
-    (a + a.transpose()) * 0.5
+/// `A ← ½(A + Aᵀ)` (square A), in place.
+fn sym_in_place(a: &mut DMatrix<f64>) {
+    let n = a.nrows();
+    for j in 0..n {
+        for i in j + 1..n {
+            let v = 0.5 * (a[(i, j)] + a[(j, i)]);
+            a[(i, j)] = v;
+            a[(j, i)] = v;
+        }
+    }
 }
 
 /// Largest α with `x + α Δx ≥ 0`.
@@ -793,7 +854,9 @@ struct Factors {
 fn factor_slacks(s: &[DMatrix<f64>]) -> Option<Factors> {
     let mut z = Vec::with_capacity(s.len());
     for sk in s {
-        z.push(sym(&Cholesky::new(sk.clone())?.inverse()));
+        let mut zk = Cholesky::new(sk.clone())?.inverse();
+        sym_in_place(&mut zk);
+        z.push(zk);
     }
     Some(Factors { z })
 }
@@ -827,9 +890,11 @@ impl MarginProgram {
         // R = σμ Z − X − corr, corr = ΔX_a ΔS_a Z (blocks), Δx_a Δs_a / s (rows).
         let r: Vec<DMatrix<f64>> = (0..self.blocks.len())
             .map(|k| {
-                let mut rk = &f.z[k] * sigma_mu - &x[k];
+                let mut rk = &f.z[k] * sigma_mu;
+                rk -= &x[k];
                 if let Some(c) = corr {
-                    rk -= &c.dx[k] * &c.ds[k] * &f.z[k];
+                    let dxds = &c.dx[k] * &c.ds[k];
+                    rk.gemm(-1.0, &dxds, &f.z[k], 1.0);
                 }
                 rk
             })
@@ -853,7 +918,15 @@ impl MarginProgram {
             let (fdy, fdyl) = self.apply_linear(dy);
             let ds: Vec<DMatrix<f64>> = fdy.into_iter().map(|m| -m).collect();
             let dsl: Vec<f64> = fdyl.into_iter().map(|v| -v).collect();
-            let dxt: Vec<DMatrix<f64>> = (0..self.blocks.len()).map(|k| &r[k] - &x[k] * &ds[k] * &f.z[k]).collect();
+            let dxt: Vec<DMatrix<f64>> = (0..self.blocks.len())
+                .map(|k| {
+                    // R − X ΔS Z by two in-place products (no temporaries beyond X ΔS).
+                    let xds = &x[k] * &ds[k];
+                    let mut out = r[k].clone();
+                    out.gemm(-1.0, &xds, &f.z[k], 1.0);
+                    out
+                })
+                .collect();
             let dxl: Vec<f64> = (0..self.lp.len()).map(|l| rl[l] - xl[l] * dsl[l] / sl[l]).collect();
             (ds, dsl, dxt, dxl)
         };
@@ -866,8 +939,8 @@ impl MarginProgram {
         // Refined only where it matters: once the residual is small, rounding in the solve
         // is of its order (early on the defect is 10⁻¹² of a residual of order 1).
         if norm(rp) > REFINE_BELOW {
-            let (ds, dsl, dxt, dxl) = cur;
-            let dx = dxt.iter().map(sym).collect();
+            let (ds, dsl, mut dx, dxl) = cur;
+            dx.iter_mut().for_each(sym_in_place);
             return Direction { dx, dxl, dy, ds, dsl };
         }
         let mut cur_defect = defect(&cur);
@@ -888,8 +961,8 @@ impl MarginProgram {
             cur = next;
             cur_defect = next_defect;
         }
-        let (ds, dsl, dxt, dxl) = cur;
-        let dx = dxt.iter().map(sym).collect();
+        let (ds, dsl, mut dx, dxl) = cur;
+        dx.iter_mut().for_each(sym_in_place);
         Direction { dx, dxl, dy, ds, dsl }
     }
 
@@ -1087,11 +1160,12 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None);
         // The predictor's steps serve only μ_aff in σ: within a factor 0.8 is enough.
         let (ap, ad) = prog.shrunk_steps(&x, &s, &xl, &sl, &pred, 1.0, 0.8);
-        let xa: Vec<DMatrix<f64>> = x.iter().zip(&pred.dx).map(|(x, d)| x + d * ap).collect();
-        let sa: Vec<DMatrix<f64>> = s.iter().zip(&pred.ds).map(|(s, d)| s + d * ad).collect();
-        let xla: Vec<f64> = xl.iter().zip(&pred.dxl).map(|(x, d)| x + ap * d).collect();
-        let sla: Vec<f64> = sl.iter().zip(&pred.dsl).map(|(s, d)| s + ad * d).collect();
-        let mu_aff = inner(&xa, &sa, &xla, &sla) / nu;
+        // ⟨X + a_p ΔX, S + a_d ΔS⟩ expanded, without forming the trial point.
+        let mu_aff = (gap
+            + ad * inner(&x, &pred.ds, &xl, &pred.dsl)
+            + ap * inner(&pred.dx, &s, &pred.dxl, &sl)
+            + ap * ad * inner(&pred.dx, &pred.ds, &pred.dxl, &pred.dsl))
+            / nu;
         let sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
         let dir = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, sigma * mu, Some(&pred));
         let (ap_max, ad_max) = prog.shrunk_steps(&x, &s, &xl, &sl, &dir, 1.0 / gamma, 0.97);
@@ -1103,7 +1177,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
             break;
         }
         for (xk, d) in x.iter_mut().zip(&dir.dx) {
-            *xk += d * ap;
+            xk.zip_apply(d, |a, b| *a += ap * b);
         }
         for (v, d) in xl.iter_mut().zip(&dir.dxl) {
             *v += ap * d;
@@ -1312,7 +1386,13 @@ mod tests {
     fn the_schur_complement_equals_its_definition() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let p = mixed_problem(&mut rng);
-        for prog in both(&p) {
+        // The sparse program forms M from its halves (no block direct), from its sparse
+        // columns (every block direct), and as by default (the small blocks direct).
+        let sparse = both(&p)[1].clone();
+        let all_direct = MarginProgram { direct_flops: usize::MAX, ..sparse.clone() };
+        let no_direct = MarginProgram { direct_flops: 0, ..sparse.clone() };
+        assert!(sparse.blocks.iter().all(|b| b.direct_schur(usize::MAX)) && !sparse.blocks[0].direct_schur(0));
+        for prog in both(&p).into_iter().chain([all_direct, no_direct]) {
             let x: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
             let z: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
             let d: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(0.1..2.0)).collect();
