@@ -674,15 +674,18 @@ impl MarginProgram {
 
 /// Work (N²·nnz) up to which a block's Schur contributions are formed directly from its
 /// sparse columns ([`schur_direct`]) rather than from pairs of its halves: the tiny blocks of
-/// small plants' criteria and of the variables' bounds (Jensen at n = 2, N = 4: 30 % less
-/// time per solve; Wirtinger, N = 6: 8 %; at N = 10 the two are even, and the observer LMI
-/// (17) at r = 8, N = 16, is faster by halves).
+/// small plants' criteria (Jensen at n = 2, N = 4: 30 % less time per solve; Wirtinger,
+/// N = 6: 8 %; at N = 10 the two are even; the observer LMI (17) at r = 8, N = 16, and the
+/// one-half bound blocks are faster by halves).
 const DIRECT_SCHUR_FLOPS: usize = 20_000;
 
 impl Block {
-    /// Whether this block's Schur contributions take [`schur_direct`] (work at most `limit`).
+    /// Whether this block's Schur contributions take [`schur_direct`]: work at most `limit`,
+    /// and more than one half (a block of one half, as a variable's bound `P − tI`, costs
+    /// the halves' path one small product).
     fn direct_schur(&self, limit: usize) -> bool {
-        self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
+        self.halves.len() != 1
+            && self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
     }
 }
 
@@ -1391,7 +1394,7 @@ mod tests {
         let sparse = both(&p)[1].clone();
         let all_direct = MarginProgram { direct_flops: usize::MAX, ..sparse.clone() };
         let no_direct = MarginProgram { direct_flops: 0, ..sparse.clone() };
-        assert!(sparse.blocks.iter().all(|b| b.direct_schur(usize::MAX)) && !sparse.blocks[0].direct_schur(0));
+        assert!(sparse.blocks.iter().any(|b| b.direct_schur(usize::MAX)) && !sparse.blocks[0].direct_schur(0));
         for prog in both(&p).into_iter().chain([all_direct, no_direct]) {
             let x: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
             let z: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
