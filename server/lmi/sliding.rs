@@ -170,6 +170,10 @@ fn time_scale(data: &SlidingData) -> f64 {
     if rate > 0.0 && rate.is_finite() { 1.0 / rate } else { 1.0 }
 }
 
+/// Grid points of the φ2d scan solved together (a fixed number, so that where the scan ends
+/// does not depend on the thread count).
+const PHI2D_CHUNK: usize = 4;
+
 /// A φ2d whose margin is within this of the program's cap t ≤ 1 ends the φ2d search: the
 /// interior-point method stops within its tolerance (10⁻⁸) of the optimum, so a margin at the
 /// cap reads 1 − O(10⁻⁸).
@@ -220,17 +224,24 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
     let npts = settings.phi2d_grid_points;
     let grid: Vec<f64> =
         (0..npts).map(|k| if npts == 1 { lo } else { lo + (hi - lo) * k as f64 / (npts - 1) as f64 }).collect();
-    // The grid's solves are independent: on rayon's pool, read back in grid order, so the
-    // choice below (and the whole result) does not depend on the thread count.
-    let scan: Vec<LmiResult> = grid.par_iter().map(|&u| solve_at(u.exp())).collect();
+    // The grid's solves are independent: on rayon's pool, [`PHI2D_CHUNK`] points at a time,
+    // read back in grid order, so the choice below (and the whole result) does not depend on
+    // the thread count. The scan ends with the chunk in which a point reaches the margin
+    // program's cap t ≤ 1: no φ2d can give more.
     let mut best: Option<(f64, f64, LmiResult)> = None; // (score, u, result)
     let mut best_k = 0;
-    for (k, (&u, r)) in grid.iter().zip(scan).enumerate() {
-        count(&r);
-        let s = score(&r);
-        if best.as_ref().is_none_or(|b| s > b.0) {
-            best = Some((s, u, r));
-            best_k = k;
+    for (c, chunk) in grid.chunks(PHI2D_CHUNK).enumerate() {
+        let scan: Vec<LmiResult> = chunk.par_iter().map(|&u| solve_at(u.exp())).collect();
+        for (i, (&u, r)) in chunk.iter().zip(scan).enumerate() {
+            count(&r);
+            let s = score(&r);
+            if best.as_ref().is_none_or(|b| s > b.0) {
+                best = Some((s, u, r));
+                best_k = c * PHI2D_CHUNK + i;
+            }
+        }
+        if best.as_ref().is_some_and(|b| b.0 >= 1.0 - MARGIN_CAP_SLACK) {
+            break;
         }
     }
     let mut eval = |phi2d_rel: f64| {
@@ -289,9 +300,9 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
         npts,
         t_scale,
         if at_cap {
-            "not refined (the grid reached the margin program's cap t = 1)"
+            format!("ended at grid point {} of {npts}, whose margin reaches the program's cap t = 1 (not refined)", best_k + 1)
         } else {
-            "golden-section refined"
+            "golden-section refined".to_string()
         },
         u.exp() * t_scale
     ));
@@ -430,8 +441,9 @@ mod tests {
     }
 
     /// With |b| ≪ a the unscaled margin above, (2a − 2|b|√μ1)/(a²μ1b²)^(1/4), is far beyond
-    /// the program's cap (a = 1, b = 0.01, μ1 = 1.1: 19.3 > 1), so the best grid point sits
-    /// at the cap t = 1 and the φ2d search ends with the grid (25 solves, no refinement).
+    /// the program's cap (a = 1, b = 0.01, μ1 = 1.1: 19.3 > 1), so a grid point reaches the
+    /// cap t = 1 and the φ2d search ends with the chunk of 4 grid points it is in (fewer than
+    /// the 25 grid points, no refinement).
     #[test]
     fn paper_37_at_the_margin_cap_ends_with_the_grid() {
         let s = LmiSettings::default();
@@ -440,8 +452,9 @@ mod tests {
         let r = sliding_paper(&scalar(1.0, 0.01), mu1, 1.1, &s);
         assert!(r.is_feasible(), "{r:?}");
         assert!(r.margin >= 1.0 - MARGIN_CAP_SLACK && r.margin <= 1.0 + 1e-9, "t* = {}", r.margin);
-        assert_eq!(r.params["solves"], s.phi2d_grid_points as f64);
-        assert!(r.notes.iter().any(|n| n.contains("not refined")), "{:?}", r.notes);
+        let solves = r.params["solves"] as usize;
+        assert!(solves < s.phi2d_grid_points && solves % PHI2D_CHUNK == 0, "{solves} solves");
+        assert!(r.notes.iter().any(|n| n.contains("(not refined)")), "{:?}", r.notes);
         // Below the cap the refinement runs: 25 grid points, 2 + 12 golden-section solves.
         let below = sliding_paper(&scalar(1.0, 0.9), mu1, 1.1, &s);
         assert!(below.margin < 0.5);
