@@ -244,6 +244,33 @@ pub fn spectral_abscissa(m: &DMatrix<f64>) -> f64 {
     eigenvalues(m).iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max)
 }
 
+/// A bound δ on how far the computed eigenvalues of `m` ([`eigenvalues`]) can be from the
+/// exact ones, in either direction: every exact eigenvalue lies within δ of a computed one and
+/// vice versa. The Schur form is backward stable: the computed eigenvalues are exact for
+/// m + E with ‖E‖₂ ≤ u‖m‖₂ up to a modest constant (Golub & Van Loan, *Matrix Computations*,
+/// 4th ed., §7.5.6), taken here as ‖E‖₂ ≤ η‖m‖₂ with η = 10n²ε. Elsner's theorem (Stewart &
+/// Sun, *Matrix Perturbation Theory*, IV.1.3) then bounds the spectral variation of an n×n
+/// matrix by (‖m‖ + ‖m + E‖)^{1−1/n} ‖E‖^{1/n} ≤ ‖m‖ (2 + η)^{1−1/n} η^{1/n}, which holds
+/// for defective matrices too (a Jordan block of size k moves its eigenvalue by ‖E‖^{1/k}).
+/// So Re λ of every exact eigenvalue is at least `spectral_abscissa(m) − δ` for the
+/// rightmost one. n = 2: δ ≈ 1.3·10⁻⁷‖m‖; n = 3: 3·10⁻⁵‖m‖. 0 for an empty matrix, NaN for a
+/// non-finite one.
+///
+/// ```
+/// # use ftsmc_studio::linalg::eigenvalue_error_bound;
+/// let d = eigenvalue_error_bound(&nalgebra::dmatrix![0.0, 1.0; 0.0, 0.0]);
+/// assert!(d > 1e-8 && d < 1e-6);
+/// ```
+pub fn eigenvalue_error_bound(m: &DMatrix<f64>) -> f64 {
+    let n = m.nrows();
+    if n == 0 {
+        return 0.0;
+    }
+    let eta = 10.0 * (n * n) as f64 * f64::EPSILON;
+    let k = 1.0 / n as f64;
+    norm2(m) * (2.0 + eta).powf(1.0 - k) * eta.powf(k)
+}
+
 /// Largest eigenvalue of a symmetric matrix (the symmetric part is used).
 pub fn max_sym_eig(m: &DMatrix<f64>) -> f64 {
     if m.nrows() == 0 {
@@ -349,6 +376,33 @@ pub fn from_rows(rows: &[Vec<f64>]) -> Result<DMatrix<f64>, String> {
 
 #[cfg(test)]
 mod tests {
+    /// Jordan blocks J_k(−1) (exact eigenvalue −1 of multiplicity k) behind a Householder
+    /// similarity Q J Qᵀ (so that the Schur iteration has work to do): the computed eigenvalues
+    /// move by up to ≈ ε^(1/k), and stay within the bound, which is below 0.05 up to k = 6.
+    #[test]
+    fn eigenvalue_error_bound_covers_jordan_blocks() {
+        for k in 1..=6 {
+            let j = DMatrix::from_fn(k, k, |i, j| {
+                if i == j {
+                    -1.0
+                } else if j == i + 1 {
+                    1.0
+                } else {
+                    0.0
+                }
+            });
+            let v = DMatrix::from_fn(k, 1, |i, _| (i + 1) as f64);
+            let q = DMatrix::identity(k, k) - &v * v.transpose() * (2.0 / v.norm_squared());
+            let m = &q * j * q.transpose();
+            let d = eigenvalue_error_bound(&m);
+            assert!(d < 0.05, "k = {k}: δ = {d}");
+            for z in eigenvalues(&m) {
+                assert!((z - Complex::new(-1.0, 0.0)).norm() <= d, "k = {k}: λ = {z}, δ = {d}");
+            }
+        }
+        assert_eq!(eigenvalue_error_bound(&DMatrix::zeros(0, 0)), 0.0);
+    }
+
     /// The closed forms of `norm2` (vectors, two rows or two columns) against nalgebra's SVD
     /// on seeded random matrices of every such shape up to 7, entries spread over 12 decades.
     #[test]

@@ -49,7 +49,7 @@ use super::certificate::{LmiResult, solve_and_certify};
 use super::criteria::{finite, shaped, square, tau};
 use super::model::{Affine, BlockLmi, LmiProblem};
 use super::solve::{LmiSettings, LmiStatus};
-use crate::linalg::norm2;
+use crate::linalg::{eigenvalue_error_bound, norm2, spectral_abscissa};
 
 /// Data of the sliding motion (SPEC §6). `d` is (n−m)×qa (qa may be 0), `e` is qb×(n−m)
 /// (qb may be 0); likewise `dd`, `ed`.
@@ -179,6 +179,48 @@ const PHI2D_CHUNK: usize = 4;
 /// cap reads 1 − O(10⁻⁸).
 const MARGIN_CAP_SLACK: f64 = 1e-6;
 
+/// The necessary condition of (37) on φ2d. Every term of its (1,1) block other than
+/// ĀᵀH + HĀ + φ2d⁻¹H is positive semidefinite for H ≻ 0, φ, φ1d > 0 (μ1φ2dĀdᵀHĀd, φĒᵀĒ,
+/// μ2φ1dĒdᵀĒd), and a negative definite matrix has negative definite diagonal blocks, so (37)
+/// needs (Ā + I/(2φ2d))ᵀH + H(Ā + I/(2φ2d)) ≺ 0 with H ≻ 0: Ā + I/(2φ2d) Hurwitz, i.e.
+/// α(Ā) < −1/(2φ2d) (Lyapunov). Where it fails, the strict LMI is infeasible and the margin
+/// program's optimum is t* = 0 exactly (it is homogeneous: all variables 0 and t = 0 is a
+/// point of it). The computed α is trusted only to [`eigenvalue_error_bound`] δ: a φ2d is
+/// excluded when α − δ ≥ −1/(2φ2d), so an exclusion is a proof, never a rounding.
+struct Phi2dExclusion {
+    /// The computed spectral abscissa α(Ā) (1/s).
+    alpha: f64,
+    /// δ of [`eigenvalue_error_bound`] (1/s).
+    err: f64,
+}
+
+impl Phi2dExclusion {
+    fn of(a: &DMatrix<f64>) -> Self {
+        Self { alpha: spectral_abscissa(a), err: eigenvalue_error_bound(a) }
+    }
+
+    /// α − δ + 1/(2φ2d): (37) is infeasible at φ2d (seconds) when this is ≥ 0.
+    fn margin(&self, phi2d_secs: f64) -> f64 {
+        self.alpha - self.err + 0.5 / phi2d_secs
+    }
+
+    fn excludes(&self, phi2d_secs: f64) -> bool {
+        self.margin(phi2d_secs) >= 0.0
+    }
+
+    fn note(&self, grid: usize, refine: u32, npts: usize, all: bool) -> String {
+        let bound = if self.alpha - self.err >= 0.0 {
+            "at every φ2d > 0".to_string()
+        } else {
+            format!("for every φ2d ≤ {:.6e} s", 0.5 / (self.err - self.alpha))
+        };
+        format!(
+            "{grid} of the {npts} grid points and {refine} refinement points not solved: (37) needs J + I/(2φ2d) Hurwitz (its (1,1) block is at least (J + I/(2φ2d))ᵀH + H(J + I/(2φ2d))), and α(J) − δ ≥ −1/(2φ2d) {bound} (α(J) = {:.6e}, eigenvalue error bound δ = {:.1e}), so t* = 0 there",
+            self.alpha, self.err,
+        ) + if all { "; the largest grid φ2d, excluded too, was solved for the reported result" } else { "" }
+    }
+}
+
 fn score(r: &LmiResult) -> f64 {
     if matches!(r.status, LmiStatus::Solved | LmiStatus::AlmostSolved) && r.margin.is_finite() {
         r.margin
@@ -224,30 +266,47 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
     let npts = settings.phi2d_grid_points;
     let grid: Vec<f64> =
         (0..npts).map(|k| if npts == 1 { lo } else { lo + (hi - lo) * k as f64 / (npts - 1) as f64 }).collect();
-    // The grid's solves are independent: on rayon's pool, [`PHI2D_CHUNK`] points at a time,
-    // read back in grid order, so the choice below (and the whole result) does not depend on
-    // the thread count. The scan ends with the chunk in which a point reaches the margin
-    // program's cap t ≤ 1: no φ2d can give more.
+    // The grid points where (37) cannot be feasible ([`Phi2dExclusion`]) are not solved: t* = 0
+    // there exactly. If every point is excluded, the largest φ2d (the nearest to the
+    // condition) is still solved, so that the reported verdict and margin come from a solve.
+    let exclusion = Phi2dExclusion::of(&data.a);
+    let excluded = |u: f64| exclusion.excludes(u.exp() * t_scale);
+    let mut kept: Vec<usize> = (0..npts).filter(|&k| !excluded(grid[k])).collect();
+    let all_excluded = kept.is_empty();
+    if all_excluded {
+        kept.push(npts - 1);
+    }
+    let skipped_grid = npts - kept.len();
+    // The kept points are solved on rayon's pool, [`PHI2D_CHUNK`] at a time, read back in
+    // grid order, so the choice below (and the whole result) does not depend on the thread
+    // count. The scan ends with the chunk in which a point reaches the margin program's cap
+    // t ≤ 1: no φ2d can give more.
     let mut best: Option<(f64, f64, LmiResult)> = None; // (score, u, result)
     let mut best_k = 0;
-    for (c, chunk) in grid.chunks(PHI2D_CHUNK).enumerate() {
-        let scan: Vec<LmiResult> = chunk.par_iter().map(|&u| solve_at(u.exp())).collect();
-        for (i, (&u, r)) in chunk.iter().zip(scan).enumerate() {
+    for chunk in kept.chunks(PHI2D_CHUNK) {
+        let scan: Vec<LmiResult> = chunk.par_iter().map(|&k| solve_at(grid[k].exp())).collect();
+        for (&k, r) in chunk.iter().zip(scan) {
             count(&r);
             let s = score(&r);
             if best.as_ref().is_none_or(|b| s > b.0) {
-                best = Some((s, u, r));
-                best_k = c * PHI2D_CHUNK + i;
+                best = Some((s, grid[k], r));
+                best_k = k;
             }
         }
         if best.as_ref().is_some_and(|b| b.0 >= 1.0 - MARGIN_CAP_SLACK) {
             break;
         }
     }
+    let mut skipped_refine = 0u32;
+    // An excluded refinement point is not solved either: its t* = 0 can never be the best.
     let mut eval = |phi2d_rel: f64| {
+        if exclusion.excludes(phi2d_rel * t_scale) {
+            skipped_refine += 1;
+            return None;
+        }
         let r = solve_at(phi2d_rel);
         count(&r);
-        r
+        Some(r)
     };
     // Golden-section refinement on u = ln φ2d in the bracket around the best grid point —
     // unless the grid already reached the margin program's cap t ≤ 1 ([`super::solve`]):
@@ -260,10 +319,11 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
         let mut x2 = a + g * (b - a);
         let mut r1 = eval(x1.exp());
         let mut r2 = eval(x2.exp());
+        let score_of = |r: &Option<LmiResult>| r.as_ref().map_or(f64::NEG_INFINITY, score);
         for _ in 0..settings.phi2d_refine_iters {
-            let (s1, s2) = (score(&r1), score(&r2));
+            let (s1, s2) = (score_of(&r1), score_of(&r2));
             for (s, u, r) in [(s1, x1, &r1), (s2, x2, &r2)] {
-                if best.as_ref().is_none_or(|bb| s > bb.0) {
+                if let Some(r) = r.as_ref().filter(|_| best.as_ref().is_none_or(|bb| s > bb.0)) {
                     best = Some((s, u, r.clone()));
                 }
             }
@@ -282,8 +342,8 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
             }
         }
         for (u, r) in [(x1, r1), (x2, r2)] {
-            let s = score(&r);
-            if best.as_ref().is_none_or(|bb| s > bb.0) {
+            let s = score_of(&r);
+            if let Some(r) = r.filter(|_| best.as_ref().is_none_or(|bb| s > bb.0)) {
                 best = Some((s, u, r));
             }
         }
@@ -306,6 +366,9 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
         },
         u.exp() * t_scale
     ));
+    if skipped_grid + skipped_refine as usize > 0 {
+        r.notes.push(exclusion.note(skipped_grid, skipped_refine, npts, all_excluded));
+    }
     r.iterations = iterations;
     r.solve_ms = solve_ms;
     let mut params = BTreeMap::new();
@@ -314,6 +377,7 @@ pub fn sliding_paper(data: &SlidingData, mu1: f64, mu2: f64, settings: &LmiSetti
     params.insert("mu1".into(), mu1);
     params.insert("mu2".into(), mu2);
     params.insert("solves".into(), solves as f64);
+    params.insert("phi2d_skipped".into(), (skipped_grid + skipped_refine as usize) as f64);
     r.params = params;
     r
 }
@@ -434,7 +498,13 @@ mod tests {
         // reported (relative) margin is (2a − 2|b|√μ1)/(a²μ1b²)^(1/4) (with Ĥ = 1 < the bound).
         let t = (2.0 - 2.0 * 0.9 * mu1.sqrt()) / (mu1 * 0.81f64).powf(0.25);
         assert!((ok.margin - t).abs() < 1e-3, "t* = {}, expected {t}", ok.margin);
-        assert!(ok.params["solves"] >= 25.0);
+        // a = 1: (37) needs 1/φ2d < 2a (module doc of Phi2dExclusion; here by hand: the LHS
+        // is ≥ μ1φ2d b² ≥ 0 once 1/φ2d ≥ 2a), so the grid points 10^(−3 + k/4) ≤ 0.5 s,
+        // k = 0..=10, are not solved: 11 of 25; the refinement bracket [10^−0.25, 10^0.25]
+        // around the best grid point 1 s lies above 0.5 s.
+        assert_eq!(ok.params["phi2d_skipped"], 11.0);
+        assert_eq!(ok.params["solves"], (25 - 11 + 2 + s.phi2d_refine_iters) as f64);
+        assert!(ok.notes.iter().any(|n| n.contains("11 of the 25 grid points")), "{:?}", ok.notes);
         let bad = sliding_paper(&scalar(1.0, 0.97), mu1, 1.1, &s);
         assert!(bad.is_infeasible(), "{bad:?}");
         assert!(ok.notes.iter().any(|n| n.contains("printed (37)")));
@@ -455,10 +525,42 @@ mod tests {
         let solves = r.params["solves"] as usize;
         assert!(solves < s.phi2d_grid_points && solves % PHI2D_CHUNK == 0, "{solves} solves");
         assert!(r.notes.iter().any(|n| n.contains("(not refined)")), "{:?}", r.notes);
-        // Below the cap the refinement runs: 25 grid points, 2 + 12 golden-section solves.
+        // Below the cap the refinement runs: the 14 grid points above 1/(2a) = 0.5 s, 2 + 12
+        // golden-section solves.
         let below = sliding_paper(&scalar(1.0, 0.9), mu1, 1.1, &s);
         assert!(below.margin < 0.5);
-        assert_eq!(below.params["solves"], (s.phi2d_grid_points + 2 + s.phi2d_refine_iters) as f64);
+        assert_eq!(below.params["solves"], (14 + 2 + s.phi2d_refine_iters) as f64);
+    }
+
+    /// The excluded φ2d are infeasible, checked by solving them: the scalar (37) at φ2d ≤ 1/(2a)
+    /// (by hand, its LHS −2a + 1/φ2d + μ1φ2d b² is ≥ 0 there), and the Jordan block
+    /// J = [−1 1; 0 −1] (α = −1 exactly, computed to ≈ √ε). With J = 0 every φ2d > 0 is
+    /// excluded: one solve, infeasible, for the report.
+    #[test]
+    fn paper_37_skips_only_provably_infeasible_phi2d() {
+        let s = LmiSettings::default();
+        let data = scalar(1.0, 0.9);
+        let c = check(&data).expect("data");
+        let ex = Phi2dExclusion::of(&data.a);
+        assert!(ex.excludes(0.5 - 1e-6) && !ex.excludes(0.5 + 1e-6));
+        for phi in [1e-3, 0.1, 0.3162, 0.5 - 1e-6] {
+            let r = solve_and_certify("t", &paper_problem(&data, &c, 1.1, 1.1, phi), &s);
+            assert!(r.is_infeasible() && r.margin.abs() < 1e-7, "φ2d = {phi}: {r:?}");
+        }
+        let jordan = SlidingData::nominal(dmatrix![-1.0, 1.0; 0.0, -1.0], dmatrix![0.1, 0.0; 0.0, 0.1]);
+        let ex = Phi2dExclusion::of(&jordan.a);
+        assert!(ex.err > 0.0 && ex.err < 1e-6, "δ = {}", ex.err);
+        assert!(ex.excludes(0.5 / (1.0 + 2e-6)) && !ex.excludes(0.5 / (1.0 - 2e-6)));
+        let zero = sliding_paper(&SlidingData::nominal(dmatrix![0.0], dmatrix![0.1]), 1.1, 1.1, &s);
+        assert!(zero.is_infeasible(), "{zero:?}");
+        assert_eq!(zero.params["solves"], 1.0);
+        // The largest grid point: T·10³ with T = 1/max(‖J‖, ‖Jd‖) = 10 s.
+        assert!((zero.params["phi2d"] / 1e4 - 1.0).abs() < 1e-12, "{:?}", zero.params);
+        assert!(
+            zero.notes.iter().any(|n| n.contains("at every φ2d > 0") && n.contains("was solved")),
+            "{:?}",
+            zero.notes
+        );
     }
 
     /// The φ2d grid is solved on rayon's pool: one thread and three give the same result.
