@@ -331,8 +331,10 @@ fn sliding_certificates(
             lmi: req.lmi.clone(),
         };
         let robust = (data.d.ncols() > 0 && data.e.nrows() > 0) || (data.dd.ncols() > 0 && data.ed.nrows() > 0);
-        let nominal = crate::delay::delay_chart(&form.j, &form.jd, None, &spec);
-        let sliding = if robust { crate::delay::with_robust(nominal.clone(), data, &spec) } else { nominal.clone() };
+        // One chart with the robust criteria searched beside the nominal ones; the nominal
+        // chart is that chart without them.
+        let sliding = crate::delay::delay_chart(&form.j, &form.jd, robust.then_some(data), &spec);
+        let nominal = if robust { crate::delay::without_robust(&sliding) } else { sliding.clone() };
         (Some(nominal), Some(sliding))
     };
     // Independent searches, on rayon's pool (each result is the same on any thread count).

@@ -233,6 +233,14 @@ fn robust_entries_added_later_equal_a_chart_computed_in_one_go() {
         assert_eq!((&x.criterion, x.h_max.to_bits(), &x.intervals), (&y.criterion, y.h_max.to_bits(), &y.intervals));
     }
     assert_eq!(once.notes, later.notes);
+    // Without its robust entries, the chart is the nominal one.
+    let nominal = delay_chart(&a, &ad, None, &s);
+    let stripped = ftsmc_studio::delay::without_robust(&once);
+    assert_eq!(stripped.certified.len(), nominal.certified.len());
+    for (x, y) in stripped.certified.iter().zip(&nominal.certified) {
+        assert_eq!((&x.criterion, x.h_max.to_bits(), &x.intervals), (&y.criterion, y.h_max.to_bits(), &y.intervals));
+    }
+    assert_eq!((stripped.notes, stripped.comparison.len()), (nominal.notes, nominal.comparison.len()));
     // The uncertainty can only shrink what is certified.
     let nominal = entry(&once, "jensen_rcc_time_varying_delay").h_max;
     assert!(entry(&once, "robust_jensen_rcc_time_varying_delay").h_max <= nominal, "{nominal}");

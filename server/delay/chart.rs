@@ -273,6 +273,18 @@ pub fn with_robust(mut chart: DelayChart, data: &SlidingData, spec: &ChartSpec) 
     chart
 }
 
+/// The nominal chart inside a chart computed with `robust` entries ([`delay_chart`] with
+/// `Some`): the same chart without the `robust_*` criteria, its comparison and notes
+/// recomputed — equal to `delay_chart(a, ad, None, spec)` but for the timing, since every
+/// criterion's search is the same either way. The design computes both in one call, the
+/// robust criteria beside the nominal ones.
+pub fn without_robust(chart: &DelayChart) -> DelayChart {
+    let certified: Vec<CertifiedIntervals> =
+        chart.certified.iter().filter(|c| !c.criterion.starts_with("robust_")).cloned().collect();
+    let (comparison, notes) = compare_all(&chart.exact, &certified, chart.d_cap);
+    DelayChart { certified, comparison, notes, exact: chart.exact.clone(), ..*chart }
+}
+
 /// The chart of x' = A x + Ad x(t − d(t)); with `robust` (the designed sliding motion's
 /// uncertainty, same A, Ad) the robust criteria are added.
 pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingData>, spec: &ChartSpec) -> DelayChart {

@@ -6,6 +6,6 @@ pub mod chart;
 pub mod exact;
 pub mod request;
 
-pub use chart::{ChartSpec, Coverage, DelayChart, ExactEntry, delay_chart, with_robust};
+pub use chart::{ChartSpec, Coverage, DelayChart, ExactEntry, delay_chart, with_robust, without_robust};
 pub use exact::{Crossing, CrossingDirection, ExactError, ExactMap, exact_map};
 pub use request::{DelayRequest, DelayRequestDto, TauD};
