@@ -178,8 +178,10 @@ pub(crate) struct MarginProgram {
     scalar_kinds: Vec<ScalarKind>,
     blocks: Vec<Block>,
     lp: Vec<LpRow>,
-    /// [`DIRECT_SCHUR_FLOPS`] (the tests set it to exercise both Schur paths).
+    /// [`DIRECT_SCHUR_FLOPS`] (the tests set it to exercise every Schur path).
     direct_flops: usize,
+    /// [`GRAM_SCHUR_DIM`] (likewise).
+    gram_dim: usize,
 }
 
 fn offsets(sizes: &[usize]) -> Vec<usize> {
@@ -440,7 +442,17 @@ impl MarginProgram {
             b.sparse = sparse_map(b, &vars, sparse_limit);
         }
         let scalar_kinds = p.scalar_vars.iter().map(|s| s.kind).collect();
-        Self { m, t, scalar_off, vars, scalar_kinds, blocks, lp, direct_flops: DIRECT_SCHUR_FLOPS }
+        Self {
+            m,
+            t,
+            scalar_off,
+            vars,
+            scalar_kinds,
+            blocks,
+            lp,
+            direct_flops: DIRECT_SCHUR_FLOPS,
+            gram_dim: GRAM_SCHUR_DIM,
+        }
     }
 
     /// Number of unknowns (the size of the Schur complement).
@@ -571,10 +583,14 @@ impl MarginProgram {
         let mut counts: Vec<((usize, bool, usize, bool), usize)> = Vec::new();
         // Small blocks take the direct path from their sparse columns (below); the rest
         // their halves.
-        let direct: Vec<bool> = self.blocks.iter().map(|b| b.direct_schur(self.direct_flops)).collect();
+        let paths: Vec<SchurPath> =
+            self.blocks.iter().map(|b| b.schur_path(self.direct_flops, self.gram_dim)).collect();
+        let direct: Vec<bool> = paths.iter().map(|p| *p != SchurPath::Halves).collect();
         let mut g = Vec::new();
-        for (((b, xk), zk), _) in self.blocks.iter().zip(x).zip(z).zip(&direct).filter(|(_, d)| **d) {
-            if let Some(sp) = &b.sparse {
+        let mut gram = GramScratch::default();
+        for (((b, xk), zk), path) in self.blocks.iter().zip(x).zip(z).zip(&paths) {
+            let Some(sp) = b.sparse.as_ref().filter(|_| *path != SchurPath::Halves) else { continue };
+            if !(*path == SchurPath::Gram && gram.add(sp, b.dim, xk, zk, &mut mm)) {
                 schur_direct(sp, b.dim, xk, zk, &mut mm, &mut g);
             }
         }
@@ -679,6 +695,24 @@ impl MarginProgram {
 /// one-half bound blocks are faster by halves).
 const DIRECT_SCHUR_FLOPS: usize = 20_000;
 
+/// Largest block dimension whose Schur contributions are the Gram matrix of [`GramScratch`]
+/// when the direct path's work is above [`DIRECT_SCHUR_FLOPS`]: the Wirtinger criteria at
+/// n = 2 (N = 10, 47 unknowns) take 6 % less time per solve than by halves; the observer
+/// LMI (17) at r = 8 (N = 16) took 4.3 ms by halves and 6.9 ms by Gram matrices, so 16 is
+/// above the threshold.
+const GRAM_SCHUR_DIM: usize = 12;
+
+/// How one block's Schur contributions are formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SchurPath {
+    /// [`schur_direct`].
+    Direct,
+    /// [`GramScratch::add`].
+    Gram,
+    /// Pairs of halves ([`MarginProgram::schur`]).
+    Halves,
+}
+
 impl Block {
     /// Whether this block's Schur contributions take [`schur_direct`]: work at most `limit`,
     /// and more than one half (a block of one half, as a variable's bound `P − tI`, costs
@@ -686,6 +720,72 @@ impl Block {
     fn direct_schur(&self, limit: usize) -> bool {
         self.halves.len() != 1
             && self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
+    }
+
+    /// The path of this block: direct within `direct_flops`, else the Gram matrix up to
+    /// dimension `gram_dim` (more than one half and its sparse columns kept), else halves.
+    fn schur_path(&self, direct_flops: usize, gram_dim: usize) -> SchurPath {
+        if self.direct_schur(direct_flops) {
+            SchurPath::Direct
+        } else if self.halves.len() != 1 && self.dim <= gram_dim && self.sparse.is_some() {
+            SchurPath::Gram
+        } else {
+            SchurPath::Halves
+        }
+    }
+}
+
+/// Scratch of the Gram path: with X = L_x L_xᵀ and Z = L_z L_zᵀ (Cholesky factors),
+/// `tr(F_i X F_j Z) = ⟨L_zᵀ F_i L_x, L_zᵀ F_j L_x⟩` (F symmetric), so one block's entries of M
+/// are the Gram matrix BᵀB of the columns `vec(L_zᵀ F_j L_x)` of B (N² × m_k). B is one
+/// product `L_zᵀ [T_1 … T_m]` with `T_j = F_j L_x` read from F_j's nonzeros (≤ N each): work
+/// N·nnz + 2N³m_k + 2N²m_k², all but the first in two dense products (faer's).
+#[derive(Default)]
+struct GramScratch {
+    t: Vec<f64>,
+    b: Vec<f64>,
+    g: Vec<f64>,
+}
+
+impl GramScratch {
+    /// Add the block's `M_ij` for every pair of its y-columns to `mm`; false (nothing added)
+    /// when X or Z has no Cholesky factor (the caller then takes the direct path).
+    fn add(&mut self, sp: &SparseMap, n: usize, x: &DMatrix<f64>, z: &DMatrix<f64>, mm: &mut DMatrix<f64>) -> bool {
+        let (Some(cx), Some(cz)) = (Cholesky::new(x.clone()), Cholesky::new(z.clone())) else { return false };
+        let (lx, lz) = (cx.l(), cz.l());
+        let mk = sp.cols.len();
+        // T (N × N·m_k): block j is T_j = F_j L_x, T_j[a, r] = Σ_b F_j[a, b] L_x[b, r].
+        self.t.clear();
+        self.t.resize(n * n * mk, 0.0);
+        let ls = lx.as_slice();
+        for kj in 0..mk {
+            let base = kj * n * n;
+            for idx in sp.start[kj]..sp.start[kj + 1] {
+                let (a, b, v) = (sp.rows[idx] % n, sp.rows[idx] / n, sp.vals[idx]);
+                // L_x[b, r] is nonzero for r ≤ b only.
+                for r in 0..=b {
+                    self.t[base + r * n + a] += v * ls[r * n + b];
+                }
+            }
+        }
+        // B = L_zᵀ T: block j is L_zᵀ F_j L_x, whose vec is column j of B read as N² × m_k.
+        self.b.clear();
+        self.b.resize(n * n * mk, 0.0);
+        let lzf = faer::MatRef::from_column_major_slice(lz.as_slice(), n, n);
+        let tf = faer::MatRef::from_column_major_slice(&self.t, n, n * mk);
+        let bf = faer::MatMut::from_column_major_slice_mut(&mut self.b, n, n * mk);
+        faer::linalg::matmul::matmul(bf, faer::Accum::Replace, lzf.transpose(), tf, 1.0, Par::Seq);
+        self.g.clear();
+        self.g.resize(mk * mk, 0.0);
+        let bm = faer::MatRef::from_column_major_slice(&self.b, n * n, mk);
+        let gf = faer::MatMut::from_column_major_slice_mut(&mut self.g, mk, mk);
+        faer::linalg::matmul::matmul(gf, faer::Accum::Replace, bm.transpose(), bm, 1.0, Par::Seq);
+        for (kj, &cj) in sp.cols.iter().enumerate() {
+            for (ki, &ci) in sp.cols.iter().enumerate() {
+                mm[(ci, cj)] += self.g[kj * mk + ki];
+            }
+        }
+        true
     }
 }
 
@@ -1389,13 +1489,17 @@ mod tests {
     fn the_schur_complement_equals_its_definition() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let p = mixed_problem(&mut rng);
-        // The sparse program forms M from its halves (no block direct), from its sparse
-        // columns (every block direct), and as by default (the small blocks direct).
+        // The sparse program forms M from its halves (no block direct or Gram), from its
+        // sparse columns (every block direct), from Gram matrices (every block of more than
+        // one half), and as by default (the small blocks direct).
         let sparse = both(&p)[1].clone();
         let all_direct = MarginProgram { direct_flops: usize::MAX, ..sparse.clone() };
-        let no_direct = MarginProgram { direct_flops: 0, ..sparse.clone() };
+        let no_direct = MarginProgram { direct_flops: 0, gram_dim: 0, ..sparse.clone() };
+        let all_gram = MarginProgram { direct_flops: 0, gram_dim: usize::MAX, ..sparse.clone() };
         assert!(sparse.blocks.iter().any(|b| b.direct_schur(usize::MAX)) && !sparse.blocks[0].direct_schur(0));
-        for prog in both(&p).into_iter().chain([all_direct, no_direct]) {
+        assert!(all_gram.blocks.iter().any(|b| b.schur_path(0, usize::MAX) == SchurPath::Gram));
+        assert!(no_direct.blocks.iter().all(|b| b.schur_path(0, 0) == SchurPath::Halves));
+        for prog in both(&p).into_iter().chain([all_direct, no_direct, all_gram]) {
             let x: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
             let z: Vec<DMatrix<f64>> = prog.blocks.iter().map(|b| random_pd(&mut rng, b.dim)).collect();
             let d: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(0.1..2.0)).collect();
