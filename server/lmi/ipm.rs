@@ -81,6 +81,7 @@ use std::time::Instant;
 use faer::Par;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use nalgebra::{Cholesky, DMatrix};
 
 use super::model::{LmiProblem, MatKind, ScalarKind, Term, Values};
@@ -739,7 +740,8 @@ impl Block {
 /// `tr(F_i X F_j Z) = ⟨L_zᵀ F_i L_x, L_zᵀ F_j L_x⟩` (F symmetric), so one block's entries of M
 /// are the Gram matrix BᵀB of the columns `vec(L_zᵀ F_j L_x)` of B (N² × m_k). B is one
 /// product `L_zᵀ [T_1 … T_m]` with `T_j = F_j L_x` read from F_j's nonzeros (≤ N each): work
-/// N·nnz + 2N³m_k + 2N²m_k², all but the first in two dense products (faer's).
+/// N·nnz + N³m_k + N²m_k² (a triangular factor times T, and the lower triangle of BᵀB), all
+/// but the first in faer's dense products.
 #[derive(Default)]
 struct GramScratch {
     t: Vec<f64>,
@@ -774,15 +776,21 @@ impl GramScratch {
         let lzf = faer::MatRef::from_column_major_slice(lz.as_slice(), n, n);
         let tf = faer::MatRef::from_column_major_slice(&self.t, n, n * mk);
         let bf = faer::MatMut::from_column_major_slice_mut(&mut self.b, n, n * mk);
-        faer::linalg::matmul::matmul(bf, faer::Accum::Replace, lzf.transpose(), tf, 1.0, Par::Seq);
+        let (rect, upper, lower) =
+            (BlockStructure::Rectangular, BlockStructure::TriangularUpper, BlockStructure::TriangularLower);
+        triangular::matmul(bf, rect, faer::Accum::Replace, lzf.transpose(), upper, tf, rect, 1.0, Par::Seq);
+        // BᵀB is symmetric: its lower triangle only, mirrored into M.
         self.g.clear();
         self.g.resize(mk * mk, 0.0);
         let bm = faer::MatRef::from_column_major_slice(&self.b, n * n, mk);
         let gf = faer::MatMut::from_column_major_slice_mut(&mut self.g, mk, mk);
-        faer::linalg::matmul::matmul(gf, faer::Accum::Replace, bm.transpose(), bm, 1.0, Par::Seq);
+        triangular::matmul(gf, lower, faer::Accum::Replace, bm.transpose(), rect, bm, rect, 1.0, Par::Seq);
         for (kj, &cj) in sp.cols.iter().enumerate() {
-            for (ki, &ci) in sp.cols.iter().enumerate() {
-                mm[(ci, cj)] += self.g[kj * mk + ki];
+            mm[(cj, cj)] += self.g[kj * mk + kj];
+            for (ki, &ci) in sp.cols.iter().enumerate().skip(kj + 1) {
+                let v = self.g[kj * mk + ki];
+                mm[(ci, cj)] += v;
+                mm[(cj, ci)] += v;
             }
         }
         true
