@@ -253,8 +253,8 @@ pub fn spectral_abscissa(m: &DMatrix<f64>) -> f64 {
 /// matrix by (‖m‖ + ‖m + E‖)^{1−1/n} ‖E‖^{1/n} ≤ ‖m‖ (2 + η)^{1−1/n} η^{1/n}, which holds
 /// for defective matrices too (a Jordan block of size k moves its eigenvalue by ‖E‖^{1/k}).
 /// So Re λ of every exact eigenvalue is at least `spectral_abscissa(m) − δ` for the
-/// rightmost one. n = 2: δ ≈ 1.3·10⁻⁷‖m‖; n = 3: 3·10⁻⁵‖m‖. 0 for an empty matrix, NaN for a
-/// non-finite one.
+/// rightmost one. n = 2: δ ≈ 1.3·10⁻⁷‖m‖; n = 3: 4.3·10⁻⁵‖m‖. 0 for an empty matrix, +∞ for a
+/// non-finite one (no eigenvalue is trusted).
 ///
 /// ```
 /// # use ftsmc_studio::linalg::eigenvalue_error_bound;

@@ -186,7 +186,9 @@ const MARGIN_CAP_SLACK: f64 = 1e-6;
 /// α(Ā) < −1/(2φ2d) (Lyapunov). Where it fails, the strict LMI is infeasible and the margin
 /// program's optimum is t* = 0 exactly (it is homogeneous: all variables 0 and t = 0 is a
 /// point of it). The computed α is trusted only to [`eigenvalue_error_bound`] δ: a φ2d is
-/// excluded when α − δ ≥ −1/(2φ2d), so an exclusion is a proof, never a rounding.
+/// excluded when α − δ ≥ −1/(2φ2d), so an exclusion is a proof given the backward-error
+/// constant η = 10n²ε that bound assumes for the Schur form (a generous multiple of the
+/// textbook O(n²)·ε), never a rounding of α.
 struct Phi2dExclusion {
     /// The computed spectral abscissa α(Ā) (1/s).
     alpha: f64,
