@@ -4,6 +4,10 @@
 //! map alone, and the design of each shipped example with and without its delay charts.
 //! Prints figures (best and median of the repetitions); asserts nothing about time.
 
+/// The allocator the studio's binary runs with (server/main.rs), so the figures are its own.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::time::Instant;
 
 use ftsmc_studio::delay::{ChartSpec, delay_chart, exact_map};

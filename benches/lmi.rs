@@ -7,6 +7,10 @@
 //! repetitions. Asserts nothing about time. The same matrices in numpy are what
 //! `benches/peers/cvxpy_peer.py` sends to a running studio.
 
+/// The allocator the studio's binary runs with (server/main.rs), so the figures are its own.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 use std::time::Instant;
 
 use ftsmc_studio::lmi::{KktSolver, LmiSettings, LmiSolver, observer_lmi};
