@@ -997,6 +997,7 @@ impl MarginProgram {
         f: &Factors,
         sigma_mu: f64,
         corr: Option<&Direction>,
+        defect_floor: f64,
     ) -> Direction {
         // R = σμ Z − X − corr, corr = ΔX_a ΔS_a Z (blocks), Δx_a Δs_a / s (rows).
         let r: Vec<DMatrix<f64>> = (0..self.blocks.len())
@@ -1057,7 +1058,9 @@ impl MarginProgram {
         let mut cur_defect = defect(&cur);
         for _ in 0..3 {
             let before = norm(&cur_defect);
-            if before <= 1e-3 * norm(rp).max(1e-300) || before == 0.0 {
+            // Refining is pointless below `defect_floor`: a defect that small leaves the next
+            // iterate's primal residual far inside the stopping tolerance.
+            if before <= 1e-3 * norm(rp).max(1e-300) || before <= defect_floor {
                 break;
             }
             let mut delta = cur_defect.clone();
@@ -1268,7 +1271,10 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
             }
         };
 
-        let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None);
+        // What a step may leave of the primal residual without refinement: 1 % of the stopping
+        // tolerance on ‖b − 𝒜(X)‖∞ / ‖X‖ (`pinf_rel` above).
+        let defect_floor = 0.01 * tol * xnorm;
+        let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None, defect_floor);
         // The predictor's steps serve only μ_aff in σ: within a factor 0.8 is enough.
         let (ap, ad) = prog.shrunk_steps(&x, &s, &xl, &sl, &pred, 1.0, 0.8);
         // ⟨X + a_p ΔX, S + a_d ΔS⟩ expanded, without forming the trial point.
@@ -1278,7 +1284,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
             + ap * ad * inner(&pred.dx, &pred.ds, &pred.dxl, &pred.dsl))
             / nu;
         let sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
-        let dir = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, sigma * mu, Some(&pred));
+        let dir = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, sigma * mu, Some(&pred), defect_floor);
         let (ap_max, ad_max) = prog.shrunk_steps(&x, &s, &xl, &sl, &dir, 1.0 / gamma, 0.97);
         let ap = (gamma * ap_max).min(1.0);
         let mut ad = (gamma * ad_max).min(1.0);
