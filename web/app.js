@@ -1072,7 +1072,7 @@ function delayChartSvg(chart, width, dBar) {
       const track = svgEl('rect', { class: 'dc-track' + (c.undecided_solves > 0 ? ' dc-undecided' : ''), x: x0, y: ty, width: pw, height: TRACK,
         fill: '#f2f4f7', stroke: c.undecided_solves > 0 ? '#f79009' : '#eaecf0', 'stroke-dasharray': c.undecided_solves > 0 ? '4 2' : null,
         'stroke-width': c.undecided_solves > 0 ? 1.5 : 1 },
-      svgTitle(`${c.criterion}: ${c.solves} solves${c.undecided_solves ? `, ${c.undecided_solves} undecided` : ''}, ${fmt(c.search_ms, 3)} ms; grid ${c.grid}, spacing ${fmt(c.spacing_secs)} s`));
+      svgTitle(`${c.criterion}: ${c.solves} solves${c.reused ? ` (+ ${c.reused} delays certified by a neighbour's variables)` : ''}${c.undecided_solves ? `, ${c.undecided_solves} undecided` : ''}, ${fmt(c.search_ms, 3)} ms; grid ${c.grid}, spacing ${fmt(c.spacing_secs)} s`));
       g.append(track);
       // The exactly stable delays, faint: where no certified bar covers them, "stable but not certified".
       for (const [lo, hi] of stable) {
@@ -1166,7 +1166,7 @@ function notesBlock(chart) {
   for (const c of chart.certified || []) {
     tb.append(el('tr', {}, el('td', {}, el('code', {}, c.criterion)), el('td', {}, c.claim),
       el('td', {}, (c.intervals || []).map(([lo, hi]) => `[${fmt(lo)}, ${fmt(hi)}]`).join(' ∪ ') || '∅'),
-      el('td', { class: 'num' }, fmt(c.h_max)), el('td', { class: 'num' }, `${c.solves}${c.undecided_solves ? ` (${c.undecided_solves} undecided)` : ''}`),
+      el('td', { class: 'num' }, fmt(c.h_max)), el('td', { class: 'num' }, `${c.solves}${c.reused ? ` + ${c.reused} reused` : ''}${c.undecided_solves ? ` (${c.undecided_solves} undecided)` : ''}`),
       el('td', { class: 'num' }, `${fmt(c.search_ms, 3)} ms`)));
   }
   details.append(el('table', { class: 'data' },

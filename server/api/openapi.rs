@@ -283,6 +283,7 @@ fn schemas() -> Value {
             "d_cap": num, "tol_secs": num, "grid": { "type": "integer" }, "spacing_secs": num,
             "solves": { "type": "integer" }, "undecided_solves": { "type": "integer" }, "solve_ms": num, "search_ms": num,
             "skipped": { "type": "integer", "description": "delays not solved: the exact map calls them unstable, so no sound criterion certifies them" },
+            "reused": { "type": "integer", "description": "delays certified without a solve by the variables of another tested delay, checked independently at their own data (not counted in solves)" },
             "result": { "$ref": "#/components/schemas/LmiResult" }, "notes": { "type": "array", "items": { "type": "string" } } } }));
     m.insert("DelayChart".into(), json!({ "type": "object", "required": ["tau_d", "exact", "certified"], "properties": {
             "cached": { "type": "boolean", "description": "top level of a /api/design, /api/surfaces, /api/lmi or /api/delay response: true when it was served from the response cache (the measured *_ms times are then those of the first computation)" }, "tau_d": { "oneOf": [ num, { "const": "unknown" } ] }, "d_cap": num, "tol_secs": num,

@@ -16,7 +16,6 @@
 //!   (which would be a bug: a certificate is a proof).
 
 use nalgebra::DMatrix;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::exact::{ExactMap, exact_map};
@@ -202,7 +201,10 @@ fn search(
 ) -> CertifiedIntervals {
     let (d_cap, tol, grid) = (spec.d_cap, spec.tol_secs, spec.grid);
     let deciding = LmiSettings { stop_when_certified: true, ..spec.lmi.clone() };
-    let decide = |h: f64| f(h, &deciding);
+    let decide = |h: f64, candidate: Option<&std::sync::Arc<lmi::Candidate>>| match candidate {
+        None => f(h, &deciding),
+        Some(c) => f(h, &LmiSettings { candidate: Some(c.clone()), ..deciding.clone() }),
+    };
     let optimal = |h: f64| f(h, &spec.lmi);
     let uncertifiable = |h: f64| match (skip, claim) {
         (None, _) => false,
@@ -212,23 +214,60 @@ fn search(
     certified_intervals_deciding(name, claim, d_cap, tol, grid, &decide, &optimal, &uncertifiable)
 }
 
+/// One criterion's search of a chart: its name, claim, solve `f(h, settings)`, and its
+/// relative cost (a rank used to schedule the searches, never to change a result).
+struct Entry<'a> {
+    name: &'static str,
+    claim: Claim,
+    cost: u8,
+    f: Box<dyn Fn(f64, &LmiSettings) -> lmi::LmiResult + Sync + 'a>,
+}
+
+/// Every entry's search, returned in the entries' order. The searches are independent and
+/// run on rayon's pool in decreasing `cost` as workers free up (`scope_fifo`: the oldest
+/// task first, on the spawning worker and on thieves alike), so the costliest criteria —
+/// the Wirtinger + reciprocally convex ones, whose single solve at the cap can take longer
+/// than all the others together — start first instead of last. Each result is the same on
+/// any schedule and thread count; only the wall time changes.
+fn search_all(entries: &[Entry<'_>], spec: &ChartSpec, skip: Option<&Uncertifiable>) -> Vec<CertifiedIntervals> {
+    let mut order: Vec<usize> = (0..entries.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(entries[i].cost));
+    let slots: Vec<std::sync::OnceLock<CertifiedIntervals>> = entries.iter().map(|_| std::sync::OnceLock::new()).collect();
+    rayon::scope_fifo(|scope| {
+        for &i in &order {
+            let (e, slot) = (&entries[i], &slots[i]);
+            scope.spawn_fifo(move |_| {
+                let _ = slot.set(search(e.name, e.claim, spec, skip, e.f.as_ref()));
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .zip(entries)
+        // Every slot is set once the scope ends (a panic in a task propagates); a missing one
+        // would be searched here, to the same result.
+        .map(|(slot, e)| slot.into_inner().unwrap_or_else(|| search(e.name, e.claim, spec, skip, e.f.as_ref())))
+        .collect()
+}
+
 /// The robust (S-procedure) criteria for the uncertain sliding motion `data` (its nominal
 /// part is the chart's A, Ad, so the exact map's unstable delays are uncertifiable too).
-fn robust_entries(data: &SlidingData, spec: &ChartSpec, skip: Option<&Uncertifiable>) -> [CertifiedIntervals; 2] {
+fn robust_entries<'a>(data: &'a SlidingData, spec: &ChartSpec) -> [Entry<'a>; 2] {
     let rate = spec.rate;
-    let (jensen, wirtinger) = rayon::join(
-        || {
-            search("robust_jensen_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h, s| {
-                lmi::robust_jensen_rcc_time_varying_delay(data, h, rate, s)
-            })
+    [
+        Entry {
+            name: "robust_jensen_rcc_time_varying_delay",
+            claim: Claim::UpTo,
+            cost: 2,
+            f: Box::new(move |h, s| lmi::robust_jensen_rcc_time_varying_delay(data, h, rate, s)),
         },
-        || {
-            search("robust_wirtinger_rcc_time_varying_delay", Claim::UpTo, spec, skip, &|h, s| {
-                lmi::robust_wirtinger_rcc_time_varying_delay(data, h, rate, s)
-            })
+        Entry {
+            name: "robust_wirtinger_rcc_time_varying_delay",
+            claim: Claim::UpTo,
+            cost: 5,
+            f: Box::new(move |h, s| lmi::robust_wirtinger_rcc_time_varying_delay(data, h, rate, s)),
         },
-    );
-    [jensen, wirtinger]
+    ]
 }
 
 /// The comparison with the exact map and the chart's notes.
@@ -265,7 +304,7 @@ fn compare_all(exact: &ExactEntry, certified: &[CertifiedIntervals], d_cap: f64)
 pub fn with_robust(mut chart: DelayChart, data: &SlidingData, spec: &ChartSpec) -> DelayChart {
     let started = std::time::Instant::now();
     let skip = Uncertifiable::for_chart(&chart.exact, &data.a, &data.ad, spec.d_cap, spec.tol_secs);
-    chart.certified.extend(robust_entries(data, spec, skip.as_ref()));
+    chart.certified.extend(search_all(&robust_entries(data, spec), spec, skip.as_ref()));
     let (comparison, notes) = compare_all(&chart.exact, &chart.certified, chart.d_cap);
     chart.comparison = comparison;
     chart.notes = notes;
@@ -304,32 +343,38 @@ pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingD
     };
     let skip = Uncertifiable::for_chart(&exact, a, ad, d_cap, tol);
     let skip = skip.as_ref();
-    // The criteria's searches are independent: on rayon's pool, read back in this order.
-    type Solve<'a> = Box<dyn Fn(f64, &LmiSettings) -> lmi::LmiResult + Sync + 'a>;
-    let mut criteria: Vec<(&str, Claim, Solve<'_>)> = Vec::new();
+    // The criteria, in the order of the document (cost: the scheduling rank of search_all).
+    let mut entries: Vec<Entry<'_>> = Vec::new();
     if constant {
-        criteria.push(("jensen_constant_delay", Claim::UpTo, Box::new(|h, s| lmi::jensen_constant(a, ad, h, s))));
-        criteria.push((
-            "wirtinger_constant_delay",
-            Claim::Exactly,
-            Box::new(|h, s| lmi::wirtinger_constant(a, ad, h, s)),
-        ));
+        entries.push(Entry {
+            name: "jensen_constant_delay",
+            claim: Claim::UpTo,
+            cost: 1,
+            f: Box::new(|h, s| lmi::jensen_constant(a, ad, h, s)),
+        });
+        entries.push(Entry {
+            name: "wirtinger_constant_delay",
+            claim: Claim::Exactly,
+            cost: 3,
+            f: Box::new(|h, s| lmi::wirtinger_constant(a, ad, h, s)),
+        });
     }
-    criteria.push((
-        "jensen_rcc_time_varying_delay",
-        Claim::UpTo,
-        Box::new(|h, s| lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)),
-    ));
-    criteria.push((
-        "wirtinger_rcc_time_varying_delay",
-        Claim::UpTo,
-        Box::new(|h, s| lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)),
-    ));
-    let (mut certified, robust): (Vec<CertifiedIntervals>, Option<[CertifiedIntervals; 2]>) = rayon::join(
-        || criteria.par_iter().map(|(name, claim, f)| search(name, *claim, spec, skip, f.as_ref())).collect(),
-        || robust.map(|data| robust_entries(data, spec, skip)),
-    );
-    certified.extend(robust.into_iter().flatten());
+    entries.push(Entry {
+        name: "jensen_rcc_time_varying_delay",
+        claim: Claim::UpTo,
+        cost: 2,
+        f: Box::new(|h, s| lmi::jensen_rcc_time_varying_delay(a, ad, h, rate, s)),
+    });
+    entries.push(Entry {
+        name: "wirtinger_rcc_time_varying_delay",
+        claim: Claim::UpTo,
+        cost: 4,
+        f: Box::new(|h, s| lmi::wirtinger_rcc_time_varying_delay(a, ad, h, rate, s)),
+    });
+    if let Some(data) = robust {
+        entries.extend(robust_entries(data, spec));
+    }
+    let certified = search_all(&entries, spec, skip);
     let (comparison, notes) = compare_all(&exact, &certified, d_cap);
     DelayChart {
         tau_d: rate.into(),

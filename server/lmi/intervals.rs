@@ -39,6 +39,19 @@
 //! away from 0 as [0, h]). An undecided solve (stopped by a limit) counts as not certified
 //! and is counted in `undecided_solves`.
 //!
+//! **A neighbour's certificate first.** A certified delay's variables often certify other
+//! delays too. For [`Claim::Exactly`] the cap is solved first, to optimality (the reported
+//! result whenever the last interval reaches it, so no solve is added), and its variables
+//! are tried at every other scan point before that point is solved; a bisection step tries
+//! the variables of the certified end of its bracket. A tried point that satisfies the
+//! delay's own LMIs — rebuilt at that delay and checked independently like every point
+//! ([`super::LmiSettings::candidate`]) — certifies it without a solve (counted in `reused`,
+//! not in `solves`); one that does not is solved as before. So a delay is certified only by
+//! a proof at its own data, and the intervals are those of solving every point (route A's
+//! sliding motion: 10 of 17 scan points of Wirtinger's constant-delay criterion certified by
+//! the cap's variables). The choice of variables depends on the grid, never on the thread
+//! count.
+//!
 //! **Known-uncertifiable delays are not solved.** [`certified_intervals_pruned`] takes a
 //! predicate for delays that no sound criterion can certify — the delay chart passes the
 //! exact stability map's unstable set (for [`Claim::UpTo`]: every h above the first unstable
@@ -46,10 +59,12 @@
 //! counted in `skipped`; the certified intervals are the same as without the predicate
 //! whenever the criterion is sound (a criterion never certifies an unstable delay).
 
+use std::sync::Arc;
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::LmiResult;
+use super::{Candidate, LmiResult};
 
 /// What a feasible LMI at delay h certifies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -93,6 +108,11 @@ pub struct CertifiedIntervals {
     /// certifiable (see the module doc).
     #[serde(default)]
     pub skipped: u32,
+    /// Delays of the scan and refinement certified by the variables of another tested delay
+    /// ([`super::LmiSettings::candidate`]: checked independently at their own data, no solve;
+    /// see the module doc). Not counted in `solves`.
+    #[serde(default)]
+    pub reused: u32,
     /// Total solver time (ms).
     pub solve_ms: f64,
     /// Wall-clock time of the whole search (ms).
@@ -107,10 +127,19 @@ pub struct CertifiedIntervals {
 /// Default grid of the scan.
 pub const DEFAULT_GRID: usize = 40;
 
+/// The solve of a delay the search only needs decided, given the variables of a certified
+/// neighbouring delay to try first ([`super::LmiSettings::candidate`]), if any.
+pub type DecideFn<'a> = dyn Fn(f64, Option<&Arc<Candidate>>) -> LmiResult + Sync + 'a;
+
+/// The variables of a certified result, as a candidate for other delays.
+fn candidate_of(r: &LmiResult) -> Option<Arc<Candidate>> {
+    (r.is_feasible() && !r.variables.is_empty()).then(|| Arc::new(r.variables.clone()))
+}
+
 /// The criterion's solves and the predicate of delays it cannot certify.
 struct Criterion<'a> {
     /// The solve of a delay the search only needs decided (scan and bisection points).
-    solve: &'a (dyn Fn(f64) -> LmiResult + Sync),
+    solve: &'a DecideFn<'a>,
     /// The solve of a reported result, to optimality.
     optimal: &'a (dyn Fn(f64) -> LmiResult + Sync),
     known_uncertifiable: &'a (dyn Fn(f64) -> bool + Sync),
@@ -142,6 +171,7 @@ impl Criterion<'_> {
 
 struct Tally {
     skipped: u32,
+    reused: u32,
     solves: u32,
     undecided: u32,
     solve_ms: f64,
@@ -151,6 +181,12 @@ struct Tally {
 
 impl Tally {
     fn add(&mut self, h: f64, r: &LmiResult) {
+        if r.status == super::LmiStatus::FeasiblePoint && r.iterations == 0 {
+            // Certified by a candidate point without a solve (LmiSettings::candidate).
+            self.reused += 1;
+            self.solve_ms += r.solve_ms;
+            return;
+        }
         self.solves += 1;
         if !r.decided && r.status != super::LmiStatus::InvalidInput {
             self.undecided += 1;
@@ -182,7 +218,7 @@ fn refine(
             bad = mid;
             continue;
         }
-        let r = (f.solve)(mid);
+        let r = (f.solve)(mid, candidate_of(&good.1).as_ref());
         tally.add(mid, &r);
         if r.is_feasible() {
             good = (mid, r);
@@ -242,7 +278,7 @@ pub fn certified_intervals_pruned(
     f: &(dyn Fn(f64) -> LmiResult + Sync),
     known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
 ) -> CertifiedIntervals {
-    certified_intervals_deciding(criterion, claim, d_cap, tol_secs, grid, f, f, known_uncertifiable)
+    certified_intervals_deciding(criterion, claim, d_cap, tol_secs, grid, &|h, _| f(h), f, known_uncertifiable)
 }
 
 /// [`certified_intervals_pruned`] with two solves of the criterion: `decide` for the scan and
@@ -259,7 +295,7 @@ pub fn certified_intervals_deciding(
     d_cap: f64,
     tol_secs: f64,
     grid: usize,
-    decide: &(dyn Fn(f64) -> LmiResult + Sync),
+    decide: &DecideFn<'_>,
     optimal: &(dyn Fn(f64) -> LmiResult + Sync),
     known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
 ) -> CertifiedIntervals {
@@ -281,6 +317,7 @@ pub fn certified_intervals_deciding(
         solves: 0,
         undecided_solves: 0,
         skipped: 0,
+        reused: 0,
         solve_ms: 0.0,
         search_ms: 0.0,
         result: LmiResult::invalid(criterion, "not solved"),
@@ -294,7 +331,7 @@ pub fn certified_intervals_deciding(
         out.notes.push(out.result.notes[0].clone());
         return out;
     }
-    let mut tally = Tally { skipped: 0, solves: 0, undecided: 0, solve_ms: 0.0, undecided_at: Vec::new() };
+    let mut tally = Tally { skipped: 0, reused: 0, solves: 0, undecided: 0, solve_ms: 0.0, undecided_at: Vec::new() };
     // One feasible h certifies [0, h]: when the cap itself is certified, nothing else is needed.
     if claim == Claim::UpTo && (f.known_uncertifiable)(d_cap) {
         tally.skipped += 1;
@@ -318,8 +355,24 @@ pub fn certified_intervals_deciding(
     hs.extend((1..=top).map(|k| if k == grid { d_cap } else { k as f64 * step }));
     // The uncertified delay above scan point k, if any (None: k is the cap).
     let next = |k: usize| hs.get(k + 1).copied().or((claim == Claim::UpTo).then_some(d_cap));
-    let solved: Vec<Option<LmiResult>> =
-        hs.par_iter().map(|&h| (!(f.known_uncertifiable)(h)).then(|| (f.solve)(h))).collect();
+    // Claim::Exactly: the cap first, to optimality (it is the reported result whenever the
+    // last interval reaches it); its variables, when they certify it, are every other scan
+    // point's candidate. Claim::UpTo reached here with the cap not certified: no candidate.
+    let (cap, candidate) = match claim {
+        Claim::Exactly if !(f.known_uncertifiable)(d_cap) => {
+            let r = (f.optimal)(d_cap);
+            let c = candidate_of(&r);
+            (Some(Some(r)), c)
+        }
+        Claim::Exactly => (Some(None), None),
+        Claim::UpTo => (None, None),
+    };
+    let below = hs.len() - usize::from(cap.is_some());
+    let mut solved: Vec<Option<LmiResult>> = hs[..below]
+        .par_iter()
+        .map(|&h| (!(f.known_uncertifiable)(h)).then(|| (f.solve)(h, candidate.as_ref())))
+        .collect();
+    solved.extend(cap);
     for (h, r) in hs.iter().zip(&solved) {
         match r {
             Some(r) => tally.add(*h, r),
@@ -405,6 +458,13 @@ pub fn certified_intervals_deciding(
 fn finish(mut out: CertifiedIntervals, tally: Tally, started: std::time::Instant) -> CertifiedIntervals {
     out.solves = tally.solves;
     out.skipped = tally.skipped;
+    out.reused = tally.reused;
+    if tally.reused > 0 {
+        out.notes.push(format!(
+            "{} delay(s) certified by the variables of another tested delay, checked independently at their own data (no solve)",
+            tally.reused
+        ));
+    }
     if tally.skipped > 0 && out.solves > 0 {
         out.notes
             .push(format!("{} delay(s) not solved: known not to be certifiable (exactly unstable)", tally.skipped));
@@ -423,7 +483,7 @@ fn finish(mut out: CertifiedIntervals, tally: Tally, started: std::time::Instant
 mod tests {
     use super::*;
     use crate::lmi::{LmiSettings, jensen_constant, wirtinger_constant};
-    use nalgebra::dmatrix;
+    use nalgebra::{DMatrix, dmatrix};
 
     /// x' = −x(t − h): stable iff h < π/2; Jensen certifies [0, h] iff h < √2 (hand
     /// reduction in lmi::delay_dependent's tests).
@@ -499,7 +559,7 @@ mod tests {
                 d_cap,
                 1e-3,
                 24,
-                &|h| solve(h, &d, &n_deciding),
+                &|h, c| solve(h, &LmiSettings { candidate: c.cloned(), ..d.clone() }, &n_deciding),
                 &|h| solve(h, &s, &n_deciding),
                 &|_| false,
             );
@@ -535,5 +595,109 @@ mod tests {
         assert_eq!(one.result.margin.to_bits(), four.result.margin.to_bits());
         assert_eq!(one.result.variables, four.result.variables);
         assert!(!one.intervals.is_empty());
+    }
+
+    /// Φ(h) of the constant-delay Wirtinger criterion (Seuret & Gouaisbaut 2013) for n = 2,
+    /// assembled here by hand from its definition — He(G₁ᵀ P G₀) + e₁ᵀSe₁ − e₂ᵀSe₂
+    /// + h² A₀ᵀRA₀ − w₁ᵀRw₁ − 3 w₂ᵀRw₂ with G₁ = [e₁; e₃], G₀ = [A₀; (e₁ − e₂)/h],
+    /// A₀ = A e₁ + Ad e₂, w₁ = e₁ − e₂, w₂ = e₁ + e₂ − 2e₃ — not through the LMI model.
+    fn wirtinger_phi(a: &DMatrix<f64>, ad: &DMatrix<f64>, h: f64, vars: &Candidate) -> DMatrix<f64> {
+        let m = |name: &str| vars[name].as_matrix().expect("matrix").clone();
+        let (p, s, r) = (m("P"), m("S"), m("R"));
+        let e = |i: usize| {
+            let mut e = DMatrix::zeros(2, 6);
+            e.view_mut((0, 2 * i), (2, 2)).fill_with_identity();
+            e
+        };
+        let (e1, e2, e3) = (e(0), e(1), e(2));
+        let a0 = a * &e1 + ad * &e2;
+        let g1 = DMatrix::from_fn(4, 6, |i, j| if i < 2 { e1[(i, j)] } else { e3[(i - 2, j)] });
+        let d = (&e1 - &e2) / h;
+        let g0 = DMatrix::from_fn(4, 6, |i, j| if i < 2 { a0[(i, j)] } else { d[(i - 2, j)] });
+        let he = g1.transpose() * &p * &g0;
+        let (w1, w2) = (&e1 - &e2, &e1 + &e2 - &e3 * 2.0);
+        &he + he.transpose() + e1.transpose() * &s * &e1 - e2.transpose() * &s * &e2
+            + a0.transpose() * &r * &a0 * (h * h)
+            - w1.transpose() * &r * &w1
+            - w2.transpose() * &r * &w2 * 3.0
+    }
+
+    /// A candidate point (LmiSettings::candidate) is returned without an iteration exactly
+    /// when it satisfies the problem at its own delay: the optimum of Φ(5) tried at h = 3
+    /// and at h = 0.01, against the eigenvalues of Φ(h) assembled by hand at those variables.
+    #[test]
+    fn a_candidate_is_checked_at_its_own_delay() {
+        let (a, ad) = (dmatrix![-2.0, 0.0; 0.0, -3.0], dmatrix![0.1, 0.048; -0.208, -0.1]);
+        let s = LmiSettings::default();
+        let at_cap = wirtinger_constant(&a, &ad, 5.0, &s);
+        assert!(at_cap.is_feasible(), "{:?}", at_cap.notes);
+        let c = Arc::new(at_cap.variables.clone());
+        let decide = LmiSettings { stop_when_certified: true, candidate: Some(c.clone()), ..s.clone() };
+        let mut seen = (false, false);
+        for h in [3.0, 0.01] {
+            let by_hand = crate::linalg::max_sym_eig(&wirtinger_phi(&a, &ad, h, &c));
+            let r = wirtinger_constant(&a, &ad, h, &decide);
+            assert!(r.is_feasible(), "h = {h}: {:?}", r.notes);
+            if by_hand < -1e-6 {
+                seen.0 = true;
+                assert_eq!((r.status, r.iterations), (crate::lmi::LmiStatus::FeasiblePoint, 0), "h = {h}");
+                assert_eq!(r.variables, *c, "h = {h}: the candidate itself");
+                assert!((r.checks[0].max_eig - by_hand).abs() <= 1e-9 * by_hand.abs(), "h = {h}");
+            } else if by_hand > 0.0 {
+                seen.1 = true;
+                assert!(r.iterations > 0, "h = {h}: λmax(Φ) = {by_hand} at the candidate, yet no solve");
+            }
+        }
+        assert_eq!(seen, (true, true), "one delay where the candidate holds, one where it fails");
+        // A candidate without the problem's variables is ignored.
+        let mut wrong = (*c).clone();
+        wrong.remove("R");
+        let r = wirtinger_constant(&a, &ad, 3.0, &LmiSettings { candidate: Some(Arc::new(wrong)), ..decide.clone() });
+        assert!(r.iterations > 0 && r.is_feasible());
+        // Outside decide mode the candidate is never used: the result is the optimum.
+        let full = wirtinger_constant(&a, &ad, 3.0, &LmiSettings { stop_when_certified: false, ..decide });
+        assert_eq!(full.status, crate::lmi::LmiStatus::Solved);
+        assert_eq!(full.margin.to_bits(), wirtinger_constant(&a, &ad, 3.0, &s).margin.to_bits());
+    }
+
+    /// Certifying scan and bisection points by a neighbour's variables changes no interval,
+    /// end or reported certificate — on the route-A sliding motion (certified from the
+    /// smallest delay to the cap) and on the plant of Gu et al. (an interval away from 0) —
+    /// and replaces solves one for one.
+    #[test]
+    fn reusing_certified_points_keeps_every_interval() {
+        let s = LmiSettings::default();
+        let d = LmiSettings { stop_when_certified: true, ..s.clone() };
+        let route_a = (dmatrix![-2.0, 0.0; 0.0, -3.0], dmatrix![0.1, 0.048; -0.208, -0.1], 5.0);
+        let gu = (dmatrix![0.0, 1.0; -2.0, 0.1], dmatrix![0.0, 0.0; 1.0, 0.0], 3.0);
+        let mut reused = 0;
+        for (a, ad, d_cap) in [route_a, gu] {
+            let optimal = |h: f64| wirtinger_constant(&a, &ad, h, &s);
+            let search = |with: bool| {
+                certified_intervals_deciding(
+                    "w",
+                    Claim::Exactly,
+                    d_cap,
+                    1e-3,
+                    16,
+                    &|h, c| {
+                        let c = if with { c.cloned() } else { None };
+                        wirtinger_constant(&a, &ad, h, &LmiSettings { candidate: c, ..d.clone() })
+                    },
+                    &optimal,
+                    &|_| false,
+                )
+            };
+            let (plain, with) = (search(false), search(true));
+            assert!(!plain.intervals.is_empty());
+            assert_eq!(with.intervals, plain.intervals);
+            assert_eq!(with.h_max.to_bits(), plain.h_max.to_bits());
+            assert_eq!(with.first_uncertified.map(f64::to_bits), plain.first_uncertified.map(f64::to_bits));
+            assert_eq!(with.result.margin.to_bits(), plain.result.margin.to_bits());
+            assert_eq!(plain.reused, 0);
+            assert_eq!(with.solves + with.reused, plain.solves);
+            reused += with.reused;
+        }
+        assert!(reused > 0, "no point was certified by a neighbour");
     }
 }

@@ -39,7 +39,9 @@
 //! panic inside the solver — is a [`Solution`] with an [`LmiStatus`], never an `Err` or a
 //! panic. `AlmostSolved` (reduced accuracy) is kept distinct from `Solved`.
 
+use std::collections::BTreeMap;
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::Arc;
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -48,6 +50,7 @@ use clarabel::solver::{
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
+use super::certificate::VarValue;
 use super::model::{LmiProblem, MatKind, ScalarKind, Term, Values};
 use super::scaling::Scaling;
 use super::svec::svec;
@@ -251,7 +254,23 @@ pub struct LmiSettings {
     /// ([`super::intervals`]) set it for the delays they only need decided and solve every
     /// reported result to optimality. Default `false`; clarabel ignores it.
     pub stop_when_certified: bool,
+    /// A point to try before iterating, used only with [`LmiSettings::stop_when_certified`]:
+    /// the decision variables, by name, of a solve of a *neighbouring* problem (another delay
+    /// of an interval search, [`super::intervals`]). When those values satisfy every
+    /// constraint of this problem by more than the early-stop threshold — the same
+    /// independent check as any point ([`super::certificate::check`], on the equilibrated
+    /// problem and then on the original one) — [`solve`] returns them without an iteration:
+    /// status [`LmiStatus::FeasiblePoint`], `iterations = 0`, and as margin the point's own
+    /// (−λmax on the equilibrated problem, not a bound on t*: the point is not optimised).
+    /// Otherwise (missing or misshapen variables, a failed check) the solve runs as without
+    /// it, so it changes no verdict but "feasible", and that only by a proof. Never part of a
+    /// request (not serialised). Default `None`.
+    #[serde(skip)]
+    pub candidate: Option<Arc<Candidate>>,
 }
+
+/// The decision variables of a result, by name ([`LmiSettings::candidate`]).
+pub type Candidate = BTreeMap<String, VarValue>;
 
 impl Default for LmiSettings {
     fn default() -> Self {
@@ -271,6 +290,7 @@ impl Default for LmiSettings {
             kkt_threads: 1,
             solver: LmiSolver::Ipm,
             stop_when_certified: false,
+            candidate: None,
         }
     }
 }
@@ -497,6 +517,11 @@ pub fn solve(p: &LmiProblem, settings: &LmiSettings) -> Solution {
     }
     let scaling = Scaling::equilibrate(p);
     let scaled = scaling.apply(p);
+    if settings.stop_when_certified {
+        if let Some(sol) = settings.candidate.as_deref().and_then(|c| candidate_point(p, &scaling, &scaled, c, settings)) {
+            return sol;
+        }
+    }
     let mut sol = match settings.solver {
         LmiSolver::Clarabel => solve_margin_program(&scaled, settings),
         LmiSolver::Ipm => {
@@ -524,6 +549,54 @@ pub fn solve(p: &LmiProblem, settings: &LmiSettings) -> Solution {
     }
     sol.values = scaling.unscale(&sol.values);
     sol
+}
+
+/// The candidate of [`LmiSettings::candidate`] as a solution of `p`, when it certifies the
+/// equilibrated problem `scaled` by more than the early-stop threshold of the
+/// interior-point method (10 × `margin_tol` × its typical data size); `None` when a variable
+/// is missing or misshapen, a value is not finite, or the check fails.
+fn candidate_point(
+    p: &LmiProblem,
+    scaling: &Scaling,
+    scaled: &LmiProblem,
+    c: &Candidate,
+    settings: &LmiSettings,
+) -> Option<Solution> {
+    let started = std::time::Instant::now();
+    let mats = p
+        .mat_vars
+        .iter()
+        .map(|info| c.get(&info.name)?.as_matrix().filter(|m| m.shape() == (info.rows, info.cols)).cloned())
+        .collect::<Option<Vec<_>>>()?;
+    let scalars = p.scalar_vars.iter().map(|info| c.get(&info.name)?.as_scalar()).collect::<Option<Vec<_>>>()?;
+    let values = Values { mats, scalars };
+    if !values.all_finite() {
+        return None;
+    }
+    // X̂_v = X_v / c_v: the candidate in the equilibrated problem's variables.
+    let hat = Values {
+        mats: values.mats.iter().zip(&scaling.mat).map(|(m, c)| m / *c).collect(),
+        scalars: values.scalars.iter().zip(&scaling.scalar).map(|(x, c)| x / c).collect(),
+    };
+    let scaled_max_eig = super::certificate::check(scaled, &hat).0;
+    let data_scale = scaled.typical_scale();
+    if !(scaled_max_eig < -10.0 * settings.margin_tol * data_scale) {
+        return None;
+    }
+    Some(Solution {
+        status: LmiStatus::FeasiblePoint,
+        margin: -scaled_max_eig,
+        values,
+        iterations: 0,
+        solve_ms: started.elapsed().as_secs_f64() * 1e3,
+        data_scale,
+        scaled_max_eig,
+        notes: vec![format!(
+            "the candidate point (the variables of a neighbouring problem) satisfies this problem's constraints by {:.3e} on the equilibrated problem: no iterations",
+            -scaled_max_eig
+        )],
+        solver: settings.solver,
+    })
 }
 
 /// The margin program of the module doc for `p` as given (validated by the caller), solved
