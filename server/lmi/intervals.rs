@@ -15,7 +15,10 @@
 //! **Search.** Φ is solved on a uniform grid of `grid` points h_k = k·d_cap/grid (k = 1 …
 //! grid, in parallel: the solves are independent and deterministic, so the result does not
 //! depend on the thread count), plus the smallest delay `tol_secs`; for [`Claim::UpTo`] the cap
-//! is solved first and, when certified, ends the search. For [`Claim::UpTo`] the
+//! is solved first and, when certified, ends the search. A [`Claim::UpTo`] scan only needs
+//! its largest certified point, so it goes down from the top four delays at a time and
+//! stops below the first four that hold a certified one (the classic plant's Jensen chart:
+//! 8 scan solves instead of 24, the same h*); a [`Claim::Exactly`] scan solves every point. For [`Claim::UpTo`] the
 //! upper end above the largest feasible grid point is refined by bisection; for
 //! [`Claim::Exactly`] consecutive feasible grid points form an interval and *both* ends are
 //! refined by bisection between the last infeasible and the first feasible point. A refined
@@ -126,6 +129,10 @@ pub struct CertifiedIntervals {
 
 /// Default grid of the scan.
 pub const DEFAULT_GRID: usize = 40;
+
+/// Delays a [`Claim::UpTo`] scan solves at a time, from the top down (module doc). Fixed,
+/// not the thread count, so that which delays are solved does not depend on the machine.
+const UP_TO_CHUNK: usize = 4;
 
 /// The solve of a delay the search only needs decided, given the variables of a certified
 /// neighbouring delay to try first ([`super::LmiSettings::candidate`]), if any.
@@ -368,12 +375,33 @@ pub fn certified_intervals_deciding(
         Claim::UpTo => (None, None),
     };
     let below = hs.len() - usize::from(cap.is_some());
-    let mut solved: Vec<Option<LmiResult>> = hs[..below]
-        .par_iter()
-        .map(|&h| (!(f.known_uncertifiable)(h)).then(|| (f.solve)(h, candidate.as_ref())))
-        .collect();
+    let decide_at = |h: f64| (!(f.known_uncertifiable)(h)).then(|| (f.solve)(h, candidate.as_ref()));
+    // Claim::UpTo needs only the largest certified scan point: the scan goes down from the
+    // top in chunks of UP_TO_CHUNK delays (in parallel within a chunk) and stops below the
+    // first chunk that certifies one; `from` is the lowest point examined. Claim::Exactly
+    // needs every point.
+    let (mut solved, from): (Vec<Option<LmiResult>>, usize) = match claim {
+        Claim::UpTo => {
+            let mut solved = vec![None; below];
+            let mut hi = below;
+            while hi > 0 {
+                let lo = hi.saturating_sub(UP_TO_CHUNK);
+                let chunk: Vec<Option<LmiResult>> = hs[lo..hi].par_iter().map(|&h| decide_at(h)).collect();
+                let found = chunk.iter().flatten().any(LmiResult::is_feasible);
+                for (slot, r) in solved[lo..hi].iter_mut().zip(chunk) {
+                    *slot = r;
+                }
+                hi = lo;
+                if found {
+                    break;
+                }
+            }
+            (solved, hi)
+        }
+        Claim::Exactly => (hs[..below].par_iter().map(|&h| decide_at(h)).collect(), 0),
+    };
     solved.extend(cap);
-    for (h, r) in hs.iter().zip(&solved) {
+    for (h, r) in hs.iter().zip(&solved).skip(from) {
         match r {
             Some(r) => tally.add(*h, r),
             None => tally.skipped += 1,
@@ -699,5 +727,33 @@ mod tests {
             reused += with.reused;
         }
         assert!(reused > 0, "no point was certified by a neighbour");
+    }
+
+    /// A [`Claim::UpTo`] scan goes down from the top four delays at a time: on a criterion
+    /// that holds on [0, 1] ∪ [2.5, 2.9] (cap 4, grid 20, so scan points 0.2 apart), the
+    /// first four from the top (3.2 … 3.8) certify nothing, the next (2.4 … 3.0) certify 2.6
+    /// and 2.8, and nothing below 2.4 is solved: h* is refined between 2.8 and 3.0 to 2.9,
+    /// and [0, 1] below it changes nothing (one feasible h certifies [0, h]).
+    #[test]
+    fn up_to_scans_from_the_top_and_stops_at_the_first_certified_chunk() {
+        use std::sync::Mutex;
+        let solved = Mutex::new(Vec::new());
+        let f = |h: f64| {
+            solved.lock().expect("lock").push(h);
+            let mut r = LmiResult::not_solved("fake", "a criterion of known feasible set");
+            let holds = h <= 1.0 || (2.5..=2.9).contains(&h);
+            (r.feasible, r.decided) = (Some(holds), true);
+            r
+        };
+        let r = certified_intervals("fake", Claim::UpTo, 4.0, 1e-3, 20, &f);
+        assert_eq!(r.intervals.len(), 1);
+        assert_eq!(r.intervals[0][0], 0.0);
+        assert!(r.h_max <= 2.9 && r.h_max > 2.9 - 1e-3, "h* = {}", r.h_max);
+        let solved = solved.into_inner().expect("lock");
+        // The cap, eight scan points, then the bisection of [2.8, 3.0] to 2.5e-4·h ≈ 7.3e-4:
+        // ⌈log₂(0.2 / 7.25e-4)⌉ = 9 steps.
+        assert_eq!(solved.len(), 1 + 8 + 9, "{solved:?}");
+        assert_eq!(r.solves as usize, solved.len());
+        assert!(solved.iter().all(|&h| h > 2.4 - 1e-9), "solved below the certified chunk: {solved:?}");
     }
 }
