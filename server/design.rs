@@ -79,7 +79,8 @@ pub struct SlidingReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub delay_dependent: Option<DelayBoundResult>,
     /// The delay chart of the sliding motion: the exact map and the certified intervals of
-    /// (J, Jd), plus the robust criteria for the uncertain motion (D̄, Ē, D̄d, Ēd), at the
+    /// (J, Jd), plus — when the uncertainty is not matched, so that it enters the sliding
+    /// motion — the robust criteria for the uncertain motion (D̄, Ē, D̄d, Ēd), at the
     /// design's τD, if requested (`options.delay_chart`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub delay_chart: Option<crate::delay::DelayChart>,
@@ -226,8 +227,13 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     // depend on the thread count) §6: the sliding motion's certificates (37), (38) and its
     // delay chart (the observer error obeys the same nominal dynamics (J, Jd)).
     let data = sliding_data(plant, form);
-    let (mut obs, (observer_chart, sliding)) =
-        rayon::join(|| observer::analyse(plant, &surface, c.beta, &req.lmi), || sliding_certificates(req, form, &data));
+    // Matched uncertainty (SPEC §1: ‖W^gD‖ = ‖W^gDd‖ = 0 within the matching tolerance) does
+    // not enter the sliding motion (D̄ = D̄d = 0): its delay chart is the nominal one.
+    let matched = case.matching_residual_d <= assumptions::MATCHING_TOL && case.matching_residual_dd <= assumptions::MATCHING_TOL;
+    let (mut obs, (observer_chart, sliding)) = rayon::join(
+        || observer::analyse(plant, &surface, c.beta, &req.lmi),
+        || sliding_certificates(req, form, &data, !matched),
+    );
     obs.delay_chart = observer_chart;
     // §5: the gains (23)/(33).
     let nrm = GainNorms::new(plant, &surface.s, &form.w);
@@ -236,7 +242,7 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     let eta = eta_dynamics(plant, case.case, &c, &obs, &data);
     // §9: every failed condition, then what is worth knowing besides.
     let reasons = verdict(plant, &c, &checks, case.case, &surface, &obs, &sliding, &data);
-    let warnings = warnings(plant, &g, &surface, &sliding);
+    let warnings = warnings(plant, &g, &surface, &sliding, matched);
     let controller = ControllerDesign { case: case.case, k1: g.k1, k2: g.k2, k3: g.k3, k4: g.k4, alpha: c.alpha, eta };
     let verdict = Verdict::of(&reasons);
     Ok(DesignReport {
@@ -306,10 +312,17 @@ fn sliding_data(plant: &Plant, form: &RegularForm) -> SlidingData {
 /// The sliding-mode certificates of SPEC §6 — the paper's (37) corrected, the
 /// delay-independent LK condition (38), and on request the delay-dependent bisection and the
 /// delay charts — plus the nominal chart of (J, Jd), which is also the observer error's (13).
+///
+/// `uncertainty_enters`: whether the uncertainty reaches the sliding motion (D̄ or D̄d ≠ 0,
+/// i.e. it is not matched, SPEC §1). Only then are the robust criteria searched beside the
+/// nominal ones; matched uncertainty leaves the sliding motion the nominal (J, Jd) — the
+/// invariance of sliding modes — and a robust criterion with D̄ = D̄d = 0 would certify what
+/// the nominal one does, at twice the cost (a note says so).
 fn sliding_certificates(
     req: &DesignRequest,
     form: &RegularForm,
     data: &SlidingData,
+    uncertainty_enters: bool,
 ) -> (Option<crate::delay::DelayChart>, SlidingReport) {
     let plant = &req.plant;
     let c = req.constants;
@@ -330,11 +343,17 @@ fn sliding_certificates(
             grid: DESIGN_CHART_GRID,
             lmi: req.lmi.clone(),
         };
-        let robust = (data.d.ncols() > 0 && data.e.nrows() > 0) || (data.dd.ncols() > 0 && data.ed.nrows() > 0);
+        let robust = uncertainty_enters
+            && ((data.d.ncols() > 0 && data.e.nrows() > 0) || (data.dd.ncols() > 0 && data.ed.nrows() > 0));
         // One chart with the robust criteria searched beside the nominal ones; the nominal
         // chart is that chart without them.
-        let sliding = crate::delay::delay_chart(&form.j, &form.jd, robust.then_some(data), &spec);
+        let mut sliding = crate::delay::delay_chart(&form.j, &form.jd, robust.then_some(data), &spec);
         let nominal = if robust { crate::delay::without_robust(&sliding) } else { sliding.clone() };
+        if !uncertainty_enters {
+            sliding.notes.push(
+                "the uncertainty is matched (‖W^gD‖ = ‖W^gDd‖ = 0, SPEC §1): it does not enter the sliding motion, so this nominal chart is also the uncertain motion's (no robust criteria needed)".into(),
+            );
+        }
         (Some(nominal), Some(sliding))
     };
     // Independent searches, on rayon's pool (each result is the same on any thread count).
@@ -553,7 +572,9 @@ fn lmi_failure(id: &str, r: &LmiResult) -> FailedCondition {
 /// What is worth knowing that does not invalidate the design: the gain notes, a Route B K on
 /// its box, which sliding certificate holds, a transient constant k still growing at the
 /// horizon, what the delay charts and the delay-dependent criterion certify against d̄.
-fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport) -> Vec<String> {
+/// `matched`: the uncertainty does not enter the sliding motion (SPEC §1), so the nominal
+/// time-varying-delay criteria certify the uncertain motion too.
+fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport, matched: bool) -> Vec<String> {
     let form = &surface.form;
     let mut warnings = g.notes.clone();
     if let Some(rb) = surface.route_b.as_ref().filter(|rb| rb.on_box) {
@@ -579,7 +600,8 @@ fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport
     }
     if let Some(chart) = &sliding.delay_chart {
         let di_fails = !sliding.paper.is_feasible() && !sliding.lk_delay_independent.is_feasible();
-        for c in chart.certified.iter().filter(|c| c.criterion.starts_with("robust_")) {
+        let uncertain = |name: &str| name.starts_with("robust_") || (matched && name.ends_with("rcc_time_varying_delay"));
+        for c in chart.certified.iter().filter(|c| uncertain(&c.criterion)) {
             if di_fails && c.h_max >= plant.delay.max_secs {
                 warnings.push(format!(
                     "{} certifies the uncertain sliding motion for every delay up to {:.4} s ≥ d̄ = {} s, although the paper's delay-independent conditions (37)/(38) fail",

@@ -567,3 +567,29 @@ fn the_design_does_not_depend_on_the_thread_count() {
         assert_eq!(one, three, "{id}: the report depends on the thread count");
     }
 }
+
+/// Matched uncertainty does not enter the sliding motion (SPEC §1: W^gD = W^gDd = 0, so
+/// D̄ = D̄d = 0 in SPEC §6): a matched design's sliding chart carries no robust criteria —
+/// it is the nominal chart, the observer's, with a note saying why — while a mismatched
+/// design's has both robust criteria. W^gD is computed here from the report's W^g.
+#[test]
+fn matched_uncertainty_leaves_the_sliding_chart_nominal() {
+    for (id, matched) in [("matched", true), ("route_a_unrealizable", true), ("mismatched", false)] {
+        let req = example(id);
+        let r = design(&req).expect("design computes");
+        let wg = &r.surface.form.wg;
+        let enters = norm2(&(wg * &req.plant.d)).max(norm2(&(wg * &req.plant.dd)));
+        assert_eq!(enters <= 1e-12 * norm2(wg), matched, "{id}: ‖W^gD‖, ‖W^gDd‖ up to {enters:e}");
+        let sliding = r.sliding.delay_chart.as_ref().expect("a sliding chart");
+        let observer = r.observer.delay_chart.as_ref().expect("an observer chart");
+        let robust = sliding.certified.iter().filter(|c| c.criterion.starts_with("robust_")).count();
+        assert_eq!(robust, if matched { 0 } else { 2 }, "{id}");
+        let names = |c: &ftsmc_studio::delay::DelayChart| c.certified.iter().map(|e| e.criterion.clone()).collect::<Vec<_>>();
+        if matched {
+            assert_eq!(names(sliding), names(observer), "{id}");
+            assert!(sliding.notes.iter().any(|n| n.contains("matched")), "{id}: {:?}", sliding.notes);
+        } else {
+            assert_eq!(names(sliding).len(), names(observer).len() + 2, "{id}");
+        }
+    }
+}
