@@ -200,6 +200,39 @@ pub struct DesignReport {
     pub warnings: Vec<String>,
 }
 
+impl CaseReport {
+    /// Whether the uncertainty is matched (SPEC §1: ‖W^gD‖ = ‖W^gDd‖ = 0 within the matching
+    /// tolerance), whatever case was chosen: it then does not enter the sliding motion
+    /// (D̄ = D̄d = 0 in SPEC §6).
+    pub fn uncertainty_matched(&self) -> bool {
+        self.matching_residual_d <= assumptions::MATCHING_TOL && self.matching_residual_dd <= assumptions::MATCHING_TOL
+    }
+}
+
+impl DesignReport {
+    /// The entries of the sliding chart that certify the *uncertain* sliding motion for every
+    /// delay up to their `h_max`: the robust time-varying-delay criteria, or — when the
+    /// uncertainty is matched and so does not enter the motion — the nominal time-varying-delay
+    /// ones (the chart then has no robust entry). Empty without a chart.
+    pub fn uncertain_motion_entries(&self) -> impl Iterator<Item = &lmi::CertifiedIntervals> {
+        uncertain_motion_entries(self.sliding.delay_chart.as_ref(), self.case.uncertainty_matched())
+    }
+}
+
+/// [`DesignReport::uncertain_motion_entries`] of a chart.
+fn uncertain_motion_entries(
+    chart: Option<&crate::delay::DelayChart>,
+    matched: bool,
+) -> impl Iterator<Item = &lmi::CertifiedIntervals> {
+    chart.into_iter().flat_map(|c| &c.certified).filter(move |c| {
+        if matched {
+            !c.criterion.starts_with("robust_") && c.criterion.ends_with("_time_varying_delay")
+        } else {
+            c.criterion.starts_with("robust_")
+        }
+    })
+}
+
 /// Dimensions of the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Dims {
@@ -229,7 +262,7 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     let data = sliding_data(plant, form);
     // Matched uncertainty (SPEC §1: ‖W^gD‖ = ‖W^gDd‖ = 0 within the matching tolerance) does
     // not enter the sliding motion (D̄ = D̄d = 0): its delay chart is the nominal one.
-    let matched = case.matching_residual_d <= assumptions::MATCHING_TOL && case.matching_residual_dd <= assumptions::MATCHING_TOL;
+    let matched = case.uncertainty_matched();
     let (mut obs, (observer_chart, sliding)) = rayon::join(
         || observer::analyse(plant, &surface, c.beta, &req.lmi),
         || sliding_certificates(req, form, &data, !matched),
@@ -598,10 +631,9 @@ fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport
             ));
         }
     }
-    if let Some(chart) = &sliding.delay_chart {
+    {
         let di_fails = !sliding.paper.is_feasible() && !sliding.lk_delay_independent.is_feasible();
-        let uncertain = |name: &str| name.starts_with("robust_") || (matched && name.ends_with("rcc_time_varying_delay"));
-        for c in chart.certified.iter().filter(|c| uncertain(&c.criterion)) {
+        for c in uncertain_motion_entries(sliding.delay_chart.as_ref(), matched) {
             if di_fails && c.h_max >= plant.delay.max_secs {
                 warnings.push(format!(
                     "{} certifies the uncertain sliding motion for every delay up to {:.4} s ≥ d̄ = {} s, although the paper's delay-independent conditions (37)/(38) fail",

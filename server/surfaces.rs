@@ -27,9 +27,10 @@
 //! `observer_rate` objective buys with ever larger F.
 //!
 //! **Certified delay.** For each candidate, the largest d̄ with [0, d̄] certified for the
-//! *uncertain* sliding motion by the robust delay-dependent criteria of the design's delay
-//! chart (the larger of robust Jensen + RCC and robust Wirtinger + RCC), `null` when the
-//! chart has no robust entry. Reported, not a dominance axis.
+//! *uncertain* sliding motion by the design's delay chart
+//! ([`crate::design::DesignReport::uncertain_motion_entries`]: the larger of robust Jensen +
+//! RCC and robust Wirtinger + RCC, or of the nominal ones when matched uncertainty does not
+//! enter the sliding motion), `null` without a chart. Reported, not a dominance axis.
 
 use nalgebra::DMatrix;
 use rayon::prelude::*;
@@ -73,7 +74,8 @@ pub struct Candidate {
     pub gain_max: f64,
     /// The gains the design would use, [k1, k2, k3, k4].
     pub gains: [f64; 4],
-    /// Largest d̄ with [0, d̄] certified for the uncertain sliding motion (robust criteria).
+    /// Largest d̄ with [0, d̄] certified for the uncertain sliding motion
+    /// ([`crate::design::DesignReport::uncertain_motion_entries`]).
     pub certified_delay: Option<f64>,
     /// The criterion still held at the chart's cap: `certified_delay` is then a lower bound
     /// (the cap), not the criterion's limit.
@@ -149,15 +151,8 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
             let d = design(&sub)?;
             let g = &d.gains;
             let robust = d
-                .sliding
-                .delay_chart
-                .as_ref()
-                .and_then(|ch| {
-                    ch.certified
-                        .iter()
-                        .filter(|c| c.criterion.starts_with("robust_"))
-                        .max_by(|a, b| a.h_max.total_cmp(&b.h_max))
-                })
+                .uncertain_motion_entries()
+                .max_by(|a, b| a.h_max.total_cmp(&b.h_max))
                 .map(|c| (c.h_max, c.hit_cap));
             Ok(Candidate {
                 f: d.surface.f.clone(),

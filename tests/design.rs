@@ -467,6 +467,9 @@ fn the_surface_set_is_a_checked_pareto_front() {
         let damping = x.eig_j.iter().map(|z| -z.re / z.re.hypot(z.im)).fold(1.0, f64::min);
         assert!((damping - x.min_damping).abs() < 1e-9);
         assert!((ftsmc_studio::linalg::norm2(&x.f) - x.f_norm).abs() < 1e-12);
+        // Matched uncertainty leaves the sliding motion nominal: its certified delay is the
+        // nominal time-varying criteria's, never missing for want of a robust entry.
+        assert!(x.certified_delay.is_some(), "certified delay {:?}", x.certified_delay);
     }
     // The rule: among valid candidates with damping ≥ 0.5, the smallest ‖F‖ within 10 % of the best rate.
     let ok: Vec<usize> = (0..c.len()).filter(|&i| c[i].valid && c[i].min_damping >= 0.5).collect();
@@ -584,6 +587,14 @@ fn matched_uncertainty_leaves_the_sliding_chart_nominal() {
         let observer = r.observer.delay_chart.as_ref().expect("an observer chart");
         let robust = sliding.certified.iter().filter(|c| c.criterion.starts_with("robust_")).count();
         assert_eq!(robust, if matched { 0 } else { 2 }, "{id}");
+        // What certifies the uncertain motion: the two time-varying-delay criteria either way.
+        let uncertain: Vec<&str> = r.uncertain_motion_entries().map(|c| c.criterion.as_str()).collect();
+        let expect: &[&str] = if matched {
+            &["jensen_rcc_time_varying_delay", "wirtinger_rcc_time_varying_delay"]
+        } else {
+            &["robust_jensen_rcc_time_varying_delay", "robust_wirtinger_rcc_time_varying_delay"]
+        };
+        assert_eq!(uncertain, expect, "{id}");
         let names = |c: &ftsmc_studio::delay::DelayChart| c.certified.iter().map(|e| e.criterion.clone()).collect::<Vec<_>>();
         if matched {
             assert_eq!(names(sliding), names(observer), "{id}");
