@@ -7,6 +7,7 @@
 //! with its margin. Only input that makes the method meaningless (rank-deficient B or CB,
 //! a singular T) is an error.
 
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 use crate::assumptions::{self, AssumptionCheck};
@@ -84,6 +85,16 @@ pub struct SlidingReport {
     /// design's τD, if requested (`options.delay_chart`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub delay_chart: Option<crate::delay::DelayChart>,
+    /// Whether the uncertainty reaches the sliding motion: D̄ = W^gD or D̄d = W^gDd nonzero
+    /// beyond rounding (false for matched uncertainty, SPEC §1). Without it the nominal
+    /// criteria certify the uncertain motion too ([`DesignReport::uncertain_motion_entries`]).
+    #[serde(default = "entering")]
+    pub uncertainty_enters: bool,
+}
+
+/// The default of [`SlidingReport::uncertainty_enters`] for reports written before it.
+fn entering() -> bool {
+    true
 }
 
 /// The reaching-time bound t_r ≤ ‖σ(0)‖/α (SPEC §5).
@@ -200,23 +211,25 @@ pub struct DesignReport {
     pub warnings: Vec<String>,
 }
 
-impl CaseReport {
-    /// Whether the uncertainty is matched (SPEC §1: ‖W^gD‖ = ‖W^gDd‖ = 0 within the matching
-    /// tolerance), whatever case was chosen: it then does not enter the sliding motion
-    /// (D̄ = D̄d = 0 in SPEC §6).
-    pub fn uncertainty_matched(&self) -> bool {
-        self.matching_residual_d <= assumptions::MATCHING_TOL && self.matching_residual_dd <= assumptions::MATCHING_TOL
-    }
-}
-
 impl DesignReport {
     /// The entries of the sliding chart that certify the *uncertain* sliding motion for every
     /// delay up to their `h_max`: the robust time-varying-delay criteria, or — when the
-    /// uncertainty is matched and so does not enter the motion — the nominal time-varying-delay
-    /// ones (the chart then has no robust entry). Empty without a chart.
+    /// uncertainty does not enter the motion ([`SlidingReport::uncertainty_enters`] false) —
+    /// the nominal time-varying-delay ones (the chart then has no robust entry). Empty
+    /// without a chart.
     pub fn uncertain_motion_entries(&self) -> impl Iterator<Item = &lmi::CertifiedIntervals> {
-        uncertain_motion_entries(self.sliding.delay_chart.as_ref(), self.case.uncertainty_matched())
+        uncertain_motion_entries(self.sliding.delay_chart.as_ref(), !self.sliding.uncertainty_enters)
     }
+}
+
+/// Whether the uncertainty reaches the sliding motion z' = J z + Jd z_d (SPEC §6):
+/// D̄ = W^gD or D̄d = W^gDd is nonzero beyond the rounding of its product, 8·n·ε·‖W^g‖‖D‖
+/// (n the plant order). Matched uncertainty (SPEC §1: range D, range Dd ⊆ range B, so
+/// W^gD = W^gDd = 0 since W^gB = 0 (6)) gives products at that level; any mismatch above it
+/// counts as entering, however small, so the robust criteria are searched for it.
+fn uncertainty_enters(plant: &Plant, form: &RegularForm) -> bool {
+    let level = |m: &DMatrix<f64>| 8.0 * plant.n() as f64 * f64::EPSILON * norm2(&form.wg) * norm2(m);
+    [&plant.d, &plant.dd].into_iter().any(|m| m.ncols() > 0 && norm2(&(&form.wg * m)) > level(m))
 }
 
 /// [`DesignReport::uncertain_motion_entries`] of a chart.
@@ -260,12 +273,12 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     // depend on the thread count) §6: the sliding motion's certificates (37), (38) and its
     // delay chart (the observer error obeys the same nominal dynamics (J, Jd)).
     let data = sliding_data(plant, form);
-    // Matched uncertainty (SPEC §1: ‖W^gD‖ = ‖W^gDd‖ = 0 within the matching tolerance) does
-    // not enter the sliding motion (D̄ = D̄d = 0): its delay chart is the nominal one.
-    let matched = case.uncertainty_matched();
+    // Matched uncertainty does not enter the sliding motion (D̄ = D̄d = 0 to rounding): its
+    // delay chart is then the nominal one.
+    let enters = uncertainty_enters(plant, form);
     let (mut obs, (observer_chart, sliding)) = rayon::join(
         || observer::analyse(plant, &surface, c.beta, &req.lmi),
-        || sliding_certificates(req, form, &data, !matched),
+        || sliding_certificates(req, form, &data, enters),
     );
     obs.delay_chart = observer_chart;
     // §5: the gains (23)/(33).
@@ -275,7 +288,7 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     let eta = eta_dynamics(plant, case.case, &c, &obs, &data);
     // §9: every failed condition, then what is worth knowing besides.
     let reasons = verdict(plant, &c, &checks, case.case, &surface, &obs, &sliding, &data);
-    let warnings = warnings(plant, &g, &surface, &sliding, matched);
+    let warnings = warnings(plant, &g, &surface, &sliding, !enters);
     let controller = ControllerDesign { case: case.case, k1: g.k1, k2: g.k2, k3: g.k3, k4: g.k4, alpha: c.alpha, eta };
     let verdict = Verdict::of(&reasons);
     Ok(DesignReport {
@@ -384,7 +397,7 @@ fn sliding_certificates(
         let nominal = if robust { crate::delay::without_robust(&sliding) } else { sliding.clone() };
         if !uncertainty_enters {
             sliding.notes.push(
-                "the uncertainty is matched (‖W^gD‖ = ‖W^gDd‖ = 0, SPEC §1): it does not enter the sliding motion, so this nominal chart is also the uncertain motion's (no robust criteria needed)".into(),
+                "the uncertainty is matched (‖W^gD‖, ‖W^gDd‖ at rounding level, SPEC §1): it does not enter the sliding motion, so this nominal chart is also the uncertain motion's (no robust criteria needed)".into(),
             );
         }
         (Some(nominal), Some(sliding))
@@ -411,7 +424,13 @@ fn sliding_certificates(
                 },
             )
         });
-    let sliding = SlidingReport { paper, lk_delay_independent, delay_dependent, delay_chart: sliding_chart };
+    let sliding = SlidingReport {
+        paper,
+        lk_delay_independent,
+        delay_dependent,
+        delay_chart: sliding_chart,
+        uncertainty_enters,
+    };
     (observer_chart, sliding)
 }
 

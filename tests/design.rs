@@ -583,6 +583,7 @@ fn matched_uncertainty_leaves_the_sliding_chart_nominal() {
         let wg = &r.surface.form.wg;
         let enters = norm2(&(wg * &req.plant.d)).max(norm2(&(wg * &req.plant.dd)));
         assert_eq!(enters <= 1e-12 * norm2(wg), matched, "{id}: ‖W^gD‖, ‖W^gDd‖ up to {enters:e}");
+        assert_eq!(r.sliding.uncertainty_enters, !matched, "{id}");
         let sliding = r.sliding.delay_chart.as_ref().expect("a sliding chart");
         let observer = r.observer.delay_chart.as_ref().expect("an observer chart");
         let robust = sliding.certified.iter().filter(|c| c.criterion.starts_with("robust_")).count();

@@ -1209,7 +1209,9 @@ function renderDelayCharts(report, dBar) {
     else { host._delay = null; host.replaceChildren(el('p', { class: 'hint' }, 'no chart in the report')); }
   }
   const robust = (sliding?.certified || []).some(c => c.criterion.startsWith('robust_'));
-  $('#delay-sliding-note').textContent = robust ? '— the robust rows include the uncertainty (ΔJ, ΔJd)' : '';
+  const matched = sliding && report.sliding?.uncertainty_enters === false;
+  $('#delay-sliding-note').textContent = robust ? '— the robust rows include the uncertainty (ΔJ, ΔJd)'
+    : matched ? '— the uncertainty is matched and does not enter the sliding motion: these rows hold for the uncertain motion too' : '';
 }
 
 // The stand-alone form: POST /api/delay.

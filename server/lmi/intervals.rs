@@ -101,7 +101,8 @@ pub struct CertifiedIntervals {
     pub tol_secs: f64,
     /// Grid points of the scan.
     pub grid: usize,
-    /// Largest distance between two tested delays inside an interval (d_cap / grid).
+    /// Largest distance between two tested delays inside an interval (d_cap / grid) of a
+    /// [`Claim::Exactly`] search (a [`Claim::UpTo`] interval is certified whole by its end).
     pub spacing_secs: f64,
     /// LMI solves made.
     pub solves: u32,
@@ -188,7 +189,7 @@ struct Tally {
 
 impl Tally {
     fn add(&mut self, h: f64, r: &LmiResult) {
-        if r.status == super::LmiStatus::FeasiblePoint && r.iterations == 0 {
+        if r.status == super::LmiStatus::FeasiblePoint && r.iterations == 0 && r.is_feasible() {
             // Certified by a candidate point without a solve (LmiSettings::candidate).
             self.reused += 1;
             self.solve_ms += r.solve_ms;
@@ -290,8 +291,9 @@ pub fn certified_intervals_pruned(
 
 /// [`certified_intervals_pruned`] with two solves of the criterion: `decide` for the scan and
 /// bisection points, whose results only decide whether a delay is certified (typically with
-/// [`super::LmiSettings::stop_when_certified`]), and `optimal` for the cap of a
-/// [`Claim::UpTo`] search and for every reported result (`result`). The intervals are those
+/// [`super::LmiSettings::stop_when_certified`]; given the variables of a certified delay to
+/// try first, [`super::LmiSettings::candidate`]), and `optimal` for the cap (of either claim)
+/// and for every reported result (`result`). The intervals are those
 /// of [`certified_intervals_pruned`] with `optimal` for both whenever the two decide every
 /// delay alike — a decide-mode solve stops early only on a point that proves feasibility,
 /// which the optimal solve can only improve.
@@ -367,7 +369,19 @@ pub fn certified_intervals_deciding(
     // point's candidate. Claim::UpTo reached here with the cap not certified: no candidate.
     let (cap, candidate) = match claim {
         Claim::Exactly if !(f.known_uncertifiable)(d_cap) => {
-            let r = (f.optimal)(d_cap);
+            let mut r = (f.optimal)(d_cap);
+            // An optimal solve that ends undecided (numerical trouble) gets the decide-mode
+            // solve the scan would have made, whose certified point `reported` then keeps.
+            // (The result kept is tallied with the scan below, the other one here.)
+            if !r.decided && r.status != super::LmiStatus::InvalidInput {
+                let d = (f.solve)(d_cap, None);
+                if d.is_feasible() {
+                    tally.add(d_cap, &r);
+                    r = d;
+                } else {
+                    tally.add(d_cap, &d);
+                }
+            }
             let c = candidate_of(&r);
             (Some(Some(r)), c)
         }
@@ -755,5 +769,32 @@ mod tests {
         assert_eq!(solved.len(), 1 + 8 + 9, "{solved:?}");
         assert_eq!(r.solves as usize, solved.len());
         assert!(solved.iter().all(|&h| h > 2.4 - 1e-9), "solved below the certified chunk: {solved:?}");
+    }
+
+    /// A [`Claim::Exactly`] cap whose optimal solve ends undecided gets the decide-mode solve
+    /// (as the scan solved the cap before the cap was solved first): a criterion that holds
+    /// everywhere on (0, 4] but whose optimal solve fails at the cap is still certified up to
+    /// the cap, with the certified point kept and a note.
+    #[test]
+    fn an_undecided_optimal_cap_falls_back_to_the_decide_solve() {
+        let fake = |feasible: Option<bool>, status: crate::lmi::LmiStatus| {
+            let mut r = LmiResult::not_solved("fake", "a criterion of known feasible set");
+            (r.feasible, r.decided, r.status, r.iterations) = (feasible, feasible.is_some(), status, 3);
+            r
+        };
+        let decide = |_h: f64, _c: Option<&Arc<Candidate>>| fake(Some(true), crate::lmi::LmiStatus::FeasiblePoint);
+        let optimal = |h: f64| {
+            if h == 4.0 {
+                fake(None, crate::lmi::LmiStatus::MaxIterations)
+            } else {
+                fake(Some(true), crate::lmi::LmiStatus::Solved)
+            }
+        };
+        let r = certified_intervals_deciding("fake", Claim::Exactly, 4.0, 1e-3, 8, &decide, &optimal, &|_| false);
+        assert_eq!(r.intervals, vec![[1e-3, 4.0]], "{r:?}");
+        assert!(r.hit_cap && r.result.is_feasible(), "{r:?}");
+        assert!(r.result.notes.iter().any(|n| n.contains("did not confirm")), "{:?}", r.result.notes);
+        // The optimal cap, its decide solve, 8 scan points below the cap, the reported cap.
+        assert_eq!(r.solves, 1 + 1 + 8 + 1);
     }
 }

@@ -252,14 +252,16 @@ pub struct LmiSettings {
     /// that is a lower bound on t*. An iterate that never gets there runs to the end as
     /// usual, so infeasible and undecided verdicts are unchanged. The interval searches
     /// ([`super::intervals`]) set it for the delays they only need decided and solve every
-    /// reported result to optimality. Default `false`; clarabel ignores it.
+    /// reported result to optimality. Default `false`; clarabel ignores it (but not
+    /// [`LmiSettings::candidate`], which is tried before either solver).
     pub stop_when_certified: bool,
     /// A point to try before iterating, used only with [`LmiSettings::stop_when_certified`]:
     /// the decision variables, by name, of a solve of a *neighbouring* problem (another delay
     /// of an interval search, [`super::intervals`]). When those values satisfy every
-    /// constraint of this problem by more than the early-stop threshold — the same
-    /// independent check as any point ([`super::certificate::check`], on the equilibrated
-    /// problem and then on the original one) — [`solve`] returns them without an iteration:
+    /// constraint of this problem by more than the early-stop threshold on the equilibrated
+    /// problem and below every rounding level on the original one — the independent check
+    /// of any point ([`super::certificate::check`]) — [`solve`] returns them, whichever
+    /// [`LmiSettings::solver`] is set, without an iteration:
     /// status [`LmiStatus::FeasiblePoint`], `iterations = 0`, and as margin the point's own
     /// (−λmax on the equilibrated problem, not a bound on t*: the point is not optimised).
     /// Otherwise (missing or misshapen variables, a failed check) the solve runs as without
@@ -581,6 +583,12 @@ fn candidate_point(
     let scaled_max_eig = super::certificate::check(scaled, &hat).0;
     let data_scale = scaled.typical_scale();
     if !(scaled_max_eig < -10.0 * settings.margin_tol * data_scale) {
+        return None;
+    }
+    // The check of the original problem too (every constraint below minus its rounding
+    // level, as `certify` requires): a candidate that fails it is solved instead.
+    let (_, _, checks) = super::certificate::check(p, &values);
+    if checks.is_empty() || !checks.iter().all(|c| c.max_eig < -c.rounding) {
         return None;
     }
     Some(Solution {
