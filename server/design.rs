@@ -424,13 +424,8 @@ fn sliding_certificates(
                 },
             )
         });
-    let sliding = SlidingReport {
-        paper,
-        lk_delay_independent,
-        delay_dependent,
-        delay_chart: sliding_chart,
-        uncertainty_enters,
-    };
+    let sliding =
+        SlidingReport { paper, lk_delay_independent, delay_dependent, delay_chart: sliding_chart, uncertainty_enters };
     (observer_chart, sliding)
 }
 

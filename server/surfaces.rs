@@ -150,10 +150,8 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
             sub.surface = SurfaceSpec::Given { f: f.clone() };
             let d = design(&sub)?;
             let g = &d.gains;
-            let robust = d
-                .uncertain_motion_entries()
-                .max_by(|a, b| a.h_max.total_cmp(&b.h_max))
-                .map(|c| (c.h_max, c.hit_cap));
+            let robust =
+                d.uncertain_motion_entries().max_by(|a, b| a.h_max.total_cmp(&b.h_max)).map(|c| (c.h_max, c.hit_cap));
             Ok(Candidate {
                 f: d.surface.f.clone(),
                 s: d.surface.s.clone(),

@@ -596,7 +596,8 @@ fn matched_uncertainty_leaves_the_sliding_chart_nominal() {
             &["robust_jensen_rcc_time_varying_delay", "robust_wirtinger_rcc_time_varying_delay"]
         };
         assert_eq!(uncertain, expect, "{id}");
-        let names = |c: &ftsmc_studio::delay::DelayChart| c.certified.iter().map(|e| e.criterion.clone()).collect::<Vec<_>>();
+        let names =
+            |c: &ftsmc_studio::delay::DelayChart| c.certified.iter().map(|e| e.criterion.clone()).collect::<Vec<_>>();
         if matched {
             assert_eq!(names(sliding), names(observer), "{id}");
             assert!(sliding.notes.iter().any(|n| n.contains("matched")), "{id}: {:?}", sliding.notes);

@@ -197,7 +197,7 @@ fn search(
     claim: Claim,
     spec: &ChartSpec,
     skip: Option<&Uncertifiable>,
-    f: &(dyn Fn(f64, &LmiSettings) -> lmi::LmiResult + Sync),
+    f: &SolveFn<'_>,
 ) -> CertifiedIntervals {
     let (d_cap, tol, grid) = (spec.d_cap, spec.tol_secs, spec.grid);
     let deciding = LmiSettings { stop_when_certified: true, ..spec.lmi.clone() };
@@ -214,13 +214,16 @@ fn search(
     certified_intervals_deciding(name, claim, d_cap, tol, grid, &decide, &optimal, &uncertifiable)
 }
 
+/// A criterion's LMI at delay h with the given settings.
+type SolveFn<'a> = dyn Fn(f64, &LmiSettings) -> lmi::LmiResult + Sync + 'a;
+
 /// One criterion's search of a chart: its name, claim, solve `f(h, settings)`, and its
 /// relative cost (a rank used to schedule the searches, never to change a result).
 struct Entry<'a> {
     name: &'static str,
     claim: Claim,
     cost: u8,
-    f: Box<dyn Fn(f64, &LmiSettings) -> lmi::LmiResult + Sync + 'a>,
+    f: Box<SolveFn<'a>>,
 }
 
 /// Every entry's search, returned in the entries' order. The searches are independent and
@@ -232,7 +235,8 @@ struct Entry<'a> {
 fn search_all(entries: &[Entry<'_>], spec: &ChartSpec, skip: Option<&Uncertifiable>) -> Vec<CertifiedIntervals> {
     let mut order: Vec<usize> = (0..entries.len()).collect();
     order.sort_by_key(|&i| std::cmp::Reverse(entries[i].cost));
-    let slots: Vec<std::sync::OnceLock<CertifiedIntervals>> = entries.iter().map(|_| std::sync::OnceLock::new()).collect();
+    let slots: Vec<std::sync::OnceLock<CertifiedIntervals>> =
+        entries.iter().map(|_| std::sync::OnceLock::new()).collect();
     rayon::scope_fifo(|scope| {
         for &i in &order {
             let (e, slot) = (&entries[i], &slots[i]);

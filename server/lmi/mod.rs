@@ -56,5 +56,7 @@ pub use robust_delay::{
     robust_wirtinger_rcc_time_varying_delay,
 };
 pub use sliding::{PAPER_37, SlidingData, sliding_lk_delay_independent, sliding_paper};
-pub use solve::{Candidate, KktSolver, LmiSettings, LmiSettingsBuilder, LmiSolver, LmiStatus, SettingsError, Solution, solve};
+pub use solve::{
+    Candidate, KktSolver, LmiSettings, LmiSettingsBuilder, LmiSolver, LmiStatus, SettingsError, Solution, solve,
+};
 pub use svec::{smat, svec};

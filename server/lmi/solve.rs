@@ -520,7 +520,9 @@ pub fn solve(p: &LmiProblem, settings: &LmiSettings) -> Solution {
     let scaling = Scaling::equilibrate(p);
     let scaled = scaling.apply(p);
     if settings.stop_when_certified {
-        if let Some(sol) = settings.candidate.as_deref().and_then(|c| candidate_point(p, &scaling, &scaled, c, settings)) {
+        if let Some(sol) =
+            settings.candidate.as_deref().and_then(|c| candidate_point(p, &scaling, &scaled, c, settings))
+        {
             return sol;
         }
     }
