@@ -18,8 +18,9 @@
 //! is solved first and, when certified, ends the search. A [`Claim::UpTo`] scan only needs
 //! its largest certified point, so it goes down from the top four delays at a time and
 //! stops below the first four that hold a certified one (the classic plant's Jensen chart:
-//! 8 scan solves instead of 24, the same h*); a [`Claim::Exactly`] scan solves every point. For [`Claim::UpTo`] the
-//! upper end above the largest feasible grid point is refined by bisection; for
+//! 8 scan solves instead of 24, the same h*); a [`Claim::Exactly`] scan solves every point.
+//! For [`Claim::UpTo`] the upper end above the largest feasible grid point is refined by
+//! bisection; for
 //! [`Claim::Exactly`] consecutive feasible grid points form an interval and *both* ends are
 //! refined by bisection between the last infeasible and the first feasible point. A refined
 //! end is always a tested, certified delay (the certified side of the bracket), found to
