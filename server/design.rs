@@ -87,7 +87,7 @@ pub struct SlidingReport {
     pub delay_chart: Option<crate::delay::DelayChart>,
     /// Whether the uncertainty reaches the sliding motion: D̄ = W^gD or D̄d = W^gDd nonzero
     /// beyond rounding (false for matched uncertainty, SPEC §1). Without it the nominal
-    /// criteria certify the uncertain motion too ([`DesignReport::uncertain_motion_entries`]).
+    /// criteria certify the uncertain motion too ([`SlidingReport::uncertain_motion_entries`]).
     #[serde(default = "entering")]
     pub uncertainty_enters: bool,
 }
@@ -211,14 +211,20 @@ pub struct DesignReport {
     pub warnings: Vec<String>,
 }
 
-impl DesignReport {
-    /// The entries of the sliding chart that certify the *uncertain* sliding motion for every
+impl SlidingReport {
+    /// The entries of the delay chart that certify the *uncertain* sliding motion for every
     /// delay up to their `h_max`: the robust time-varying-delay criteria, or — when the
-    /// uncertainty does not enter the motion ([`SlidingReport::uncertainty_enters`] false) —
-    /// the nominal time-varying-delay ones (the chart then has no robust entry). Empty
-    /// without a chart.
+    /// uncertainty does not enter the motion (`uncertainty_enters` false) — the nominal
+    /// time-varying-delay ones (the chart then has no robust entry). Empty without a chart.
     pub fn uncertain_motion_entries(&self) -> impl Iterator<Item = &lmi::CertifiedIntervals> {
-        uncertain_motion_entries(self.sliding.delay_chart.as_ref(), !self.sliding.uncertainty_enters)
+        let enters = self.uncertainty_enters;
+        self.delay_chart.iter().flat_map(|c| &c.certified).filter(move |c| {
+            if enters {
+                c.criterion.starts_with("robust_")
+            } else {
+                !c.criterion.starts_with("robust_") && c.criterion.ends_with("_time_varying_delay")
+            }
+        })
     }
 }
 
@@ -230,20 +236,6 @@ impl DesignReport {
 fn uncertainty_enters(plant: &Plant, form: &RegularForm) -> bool {
     let level = |m: &DMatrix<f64>| 8.0 * plant.n() as f64 * f64::EPSILON * norm2(&form.wg) * norm2(m);
     [&plant.d, &plant.dd].into_iter().any(|m| m.ncols() > 0 && norm2(&(&form.wg * m)) > level(m))
-}
-
-/// [`DesignReport::uncertain_motion_entries`] of a chart.
-fn uncertain_motion_entries(
-    chart: Option<&crate::delay::DelayChart>,
-    matched: bool,
-) -> impl Iterator<Item = &lmi::CertifiedIntervals> {
-    chart.into_iter().flat_map(|c| &c.certified).filter(move |c| {
-        if matched {
-            !c.criterion.starts_with("robust_") && c.criterion.ends_with("_time_varying_delay")
-        } else {
-            c.criterion.starts_with("robust_")
-        }
-    })
 }
 
 /// Dimensions of the plant.
@@ -288,7 +280,7 @@ pub fn design(req: &DesignRequest) -> Result<DesignReport, DesignError> {
     let eta = eta_dynamics(plant, case.case, &c, &obs, &data);
     // §9: every failed condition, then what is worth knowing besides.
     let reasons = verdict(plant, &c, &checks, case.case, &surface, &obs, &sliding, &data);
-    let warnings = warnings(plant, &g, &surface, &sliding, !enters);
+    let warnings = warnings(plant, &g, &surface, &sliding);
     let controller = ControllerDesign { case: case.case, k1: g.k1, k2: g.k2, k3: g.k3, k4: g.k4, alpha: c.alpha, eta };
     let verdict = Verdict::of(&reasons);
     Ok(DesignReport {
@@ -619,9 +611,7 @@ fn lmi_failure(id: &str, r: &LmiResult) -> FailedCondition {
 /// What is worth knowing that does not invalidate the design: the gain notes, a Route B K on
 /// its box, which sliding certificate holds, a transient constant k still growing at the
 /// horizon, what the delay charts and the delay-dependent criterion certify against d̄.
-/// `matched`: the uncertainty does not enter the sliding motion (SPEC §1), so the nominal
-/// time-varying-delay criteria certify the uncertain motion too.
-fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport, matched: bool) -> Vec<String> {
+fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport) -> Vec<String> {
     let form = &surface.form;
     let mut warnings = g.notes.clone();
     if let Some(rb) = surface.route_b.as_ref().filter(|rb| rb.on_box) {
@@ -647,7 +637,7 @@ fn warnings(plant: &Plant, g: &Gains, surface: &Surface, sliding: &SlidingReport
     }
     {
         let di_fails = !sliding.paper.is_feasible() && !sliding.lk_delay_independent.is_feasible();
-        for c in uncertain_motion_entries(sliding.delay_chart.as_ref(), matched) {
+        for c in sliding.uncertain_motion_entries() {
             if di_fails && c.h_max >= plant.delay.max_secs {
                 warnings.push(format!(
                     "{} certifies the uncertain sliding motion for every delay up to {:.4} s ≥ d̄ = {} s, although the paper's delay-independent conditions (37)/(38) fail",

@@ -28,7 +28,7 @@
 //!
 //! **Certified delay.** For each candidate, the largest d̄ with [0, d̄] certified for the
 //! *uncertain* sliding motion by the design's delay chart
-//! ([`crate::design::DesignReport::uncertain_motion_entries`]: the larger of robust Jensen +
+//! ([`crate::design::SlidingReport::uncertain_motion_entries`]: the larger of robust Jensen +
 //! RCC and robust Wirtinger + RCC, or of the nominal ones when matched uncertainty does not
 //! enter the sliding motion), `null` without a chart. Reported, not a dominance axis.
 
@@ -75,7 +75,7 @@ pub struct Candidate {
     /// The gains the design would use, [k1, k2, k3, k4].
     pub gains: [f64; 4],
     /// Largest d̄ with [0, d̄] certified for the uncertain sliding motion
-    /// ([`crate::design::DesignReport::uncertain_motion_entries`]).
+    /// ([`crate::design::SlidingReport::uncertain_motion_entries`]).
     pub certified_delay: Option<f64>,
     /// The criterion still held at the chart's cap: `certified_delay` is then a lower bound
     /// (the cap), not the criterion's limit.
@@ -150,8 +150,11 @@ pub fn surfaces(req: &DesignRequest) -> Result<SurfaceSet, DesignError> {
             sub.surface = SurfaceSpec::Given { f: f.clone() };
             let d = design(&sub)?;
             let g = &d.gains;
-            let robust =
-                d.uncertain_motion_entries().max_by(|a, b| a.h_max.total_cmp(&b.h_max)).map(|c| (c.h_max, c.hit_cap));
+            let robust = d
+                .sliding
+                .uncertain_motion_entries()
+                .max_by(|a, b| a.h_max.total_cmp(&b.h_max))
+                .map(|c| (c.h_max, c.hit_cap));
             Ok(Candidate {
                 f: d.surface.f.clone(),
                 s: d.surface.s.clone(),

@@ -589,7 +589,7 @@ fn matched_uncertainty_leaves_the_sliding_chart_nominal() {
         let robust = sliding.certified.iter().filter(|c| c.criterion.starts_with("robust_")).count();
         assert_eq!(robust, if matched { 0 } else { 2 }, "{id}");
         // What certifies the uncertain motion: the two time-varying-delay criteria either way.
-        let uncertain: Vec<&str> = r.uncertain_motion_entries().map(|c| c.criterion.as_str()).collect();
+        let uncertain: Vec<&str> = r.sliding.uncertain_motion_entries().map(|c| c.criterion.as_str()).collect();
         let expect: &[&str] = if matched {
             &["jensen_rcc_time_varying_delay", "wirtinger_rcc_time_varying_delay"]
         } else {

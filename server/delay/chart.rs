@@ -201,9 +201,8 @@ fn search(
 ) -> CertifiedIntervals {
     let (d_cap, tol, grid) = (spec.d_cap, spec.tol_secs, spec.grid);
     let deciding = LmiSettings { stop_when_certified: true, ..spec.lmi.clone() };
-    let decide = |h: f64, candidate: Option<&std::sync::Arc<lmi::Candidate>>| match candidate {
-        None => f(h, &deciding),
-        Some(c) => f(h, &LmiSettings { candidate: Some(c.clone()), ..deciding.clone() }),
+    let decide = |h: f64, candidate: Option<&std::sync::Arc<lmi::Candidate>>| {
+        f(h, &LmiSettings { candidate: candidate.cloned(), ..deciding.clone() })
     };
     let optimal = |h: f64| f(h, &spec.lmi);
     let uncertifiable = |h: f64| match (skip, claim) {
