@@ -250,8 +250,14 @@ pub fn check(p: &LmiProblem, v: &Values) -> (f64, f64, Vec<ConstraintCheck>) {
         if lmi.dim() == 0 {
             continue;
         }
-        let m = lmi.eval(v);
-        let sum_norms: f64 = lmi.blocks.values().flat_map(|a| &a.terms).map(|t| t.eval(v).norm()).sum();
+        // Every term evaluated once: into M(x) and into the sum of the terms' norms (the
+        // rounding level below), in the blocks' order.
+        let mut sum_norms = 0.0;
+        let m = lmi.assemble(&mut |t| {
+            let e = t.eval(v);
+            sum_norms += e.norm();
+            Some(e)
+        });
         checks.push(ConstraintCheck {
             name: lmi.name.clone(),
             kind: "lmi_negative_definite".into(),

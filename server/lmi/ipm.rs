@@ -873,7 +873,14 @@ fn gather_pair(
     }
 }
 
-/// A dense Cholesky factor (faer's LLᵀ, sequential) of a symmetric positive definite matrix.
+/// Largest Schur complement factored by [`cholesky_lower_in_place`]; above it faer's blocked
+/// LLᵀ is faster. Measured per solve (2-core EPYC, interleaved runs): the observer LMI (17)
+/// at r = 4 (m = 21) 0.50 → 0.45 ms, r = 8 (m = 73) 2.15 → 2.05 ms, the Wirtinger + RCC
+/// criterion at n = 2 (m = 47) 1.95 → 1.83 ms; at r = 16 (m = 273) faer's 20.7 ms beat 27.9 ms.
+const SMALL_CHOLESKY_DIM: usize = 128;
+
+/// A dense Cholesky factor of a symmetric positive definite matrix: plain left-looking
+/// loops up to [`SMALL_CHOLESKY_DIM`], faer's LLᵀ (sequential) above.
 struct DenseCholesky {
     l: DMatrix<f64>,
 }
@@ -882,6 +889,9 @@ impl DenseCholesky {
     /// Factor `a` (its lower triangle); `None` if it is not numerically positive definite.
     fn new(mut a: DMatrix<f64>) -> Option<Self> {
         let n = a.nrows();
+        if n <= SMALL_CHOLESKY_DIM {
+            return cholesky_lower_in_place(a.as_mut_slice(), n).then_some(Self { l: a });
+        }
         let req = llt::factor::cholesky_in_place_scratch::<f64>(n, Par::Seq, Default::default());
         let mut buf = MemBuffer::new(req);
         let stack = MemStack::new(&mut buf);
@@ -893,11 +903,58 @@ impl DenseCholesky {
     /// Solve `A x = rhs` in place.
     fn solve(&self, rhs: &mut [f64]) {
         let n = self.l.nrows();
+        if n <= SMALL_CHOLESKY_DIM {
+            let l = self.l.as_slice();
+            // L z = rhs (forward, by columns), then Lᵀ x = z (backward, by dot products).
+            for j in 0..n {
+                let zj = rhs[j] / l[j * n + j];
+                rhs[j] = zj;
+                for (r, lv) in rhs[j + 1..n].iter_mut().zip(&l[j * n + j + 1..(j + 1) * n]) {
+                    *r -= lv * zj;
+                }
+            }
+            for j in (0..n).rev() {
+                let dot: f64 = l[j * n + j + 1..(j + 1) * n].iter().zip(&rhs[j + 1..n]).map(|(a, b)| a * b).sum();
+                rhs[j] = (rhs[j] - dot) / l[j * n + j];
+            }
+            return;
+        }
         let l = faer::MatRef::from_column_major_slice(self.l.as_slice(), n, n);
         let r = faer::MatMut::from_column_major_slice_mut(rhs, n, 1);
         let mut buf = MemBuffer::new(llt::solve::solve_in_place_scratch::<f64>(n, 1, Par::Seq));
         llt::solve::solve_in_place(l, r, Par::Seq, MemStack::new(&mut buf));
     }
+}
+
+/// The lower Cholesky factor of the symmetric `a` (n × n, column-major, lower triangle read)
+/// in place, left-looking by columns (column j less the multiples of the columns before it:
+/// contiguous axpys the compiler vectorises); false when a pivot is not positive (or NaN).
+/// The strict upper triangle is left as it was.
+fn cholesky_lower_in_place(a: &mut [f64], n: usize) -> bool {
+    for j in 0..n {
+        let (done, rest) = a.split_at_mut(j * n);
+        let cj = &mut rest[j..n];
+        for k in 0..j {
+            let ajk = done[k * n + j];
+            if ajk == 0.0 {
+                continue;
+            }
+            for (c, v) in cj.iter_mut().zip(&done[k * n + j..(k + 1) * n]) {
+                *c -= v * ajk;
+            }
+        }
+        let d = cj[0];
+        if !(d > 0.0) {
+            return false;
+        }
+        let l = d.sqrt();
+        let inv = 1.0 / l;
+        cj[0] = l;
+        for c in cj[1..].iter_mut() {
+            *c *= inv;
+        }
+    }
+    true
 }
 
 /// Whether `m + a·d` (symmetric, lower triangle read) is numerically positive definite: an
@@ -1494,6 +1551,36 @@ mod tests {
             }
         }
         assert!(agree == 360 && pd > 50 && not_pd > 50, "{pd} positive definite, {not_pd} not");
+    }
+
+    /// Both factorisations of the Schur complement (the plain loops up to
+    /// SMALL_CHOLESKY_DIM, faer's above) give nalgebra's factor and solve A x = b, and both
+    /// refuse a matrix that is not positive definite.
+    #[test]
+    fn the_schur_factorisations_solve_the_system() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for n in [1, 2, 7, 47, SMALL_CHOLESKY_DIM, SMALL_CHOLESKY_DIM + 3] {
+            let a = random_pd(&mut rng, n);
+            let chol = DenseCholesky::new(a.clone()).expect("positive definite");
+            let want = Cholesky::new(a.clone()).expect("positive definite").l();
+            for j in 0..n {
+                for i in j..n {
+                    assert!((chol.l[(i, j)] - want[(i, j)]).abs() <= 1e-12 * (1.0 + want[(i, j)].abs()), "n = {n}");
+                }
+            }
+            let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+            let mut x = b.clone();
+            chol.solve(&mut x);
+            let ax = &a * DMatrix::from_column_slice(n, 1, &x);
+            let scale = a.norm() * x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for i in 0..n {
+                assert!((ax[i] - b[i]).abs() <= 1e-12 * scale, "n = {n}: residual {}", ax[i] - b[i]);
+            }
+            // The same with its smallest eigenvalue pushed below zero.
+            let lmin = a.symmetric_eigenvalues().min();
+            let shifted = &a - DMatrix::identity(n, n) * (lmin + 1e-3 * a.norm());
+            assert!(DenseCholesky::new(shifted).is_none(), "n = {n}: indefinite matrix factored");
+        }
     }
 
     /// The Schur complement formed from the terms equals its definition
