@@ -394,28 +394,31 @@ fn sliding_certificates(
         }
         (Some(nominal), Some(sliding))
     };
+    let bisection =
+        || crate::delay::chart::max_delay_jensen(&form.j, &form.jd, plant.delay.rate_bound, &req.lmi, tol, cap);
     // Independent searches, on rayon's pool (each result is the same on any thread count).
-    let ((observer_chart, sliding_chart), (paper, (lk_delay_independent, delay_dependent))) =
-        rayon::join(charts, || {
-            rayon::join(
-                || lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),
-                || {
-                    (
-                        lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi),
-                        req.delay_dependent.then(|| {
-                            crate::delay::chart::max_delay_jensen(
-                                &form.j,
-                                &form.jd,
-                                plant.delay.rate_bound,
-                                &req.lmi,
-                                tol,
-                                cap,
-                            )
-                        }),
-                    )
-                },
-            )
-        });
+    // The delay-dependent bisection runs beside them without a chart; with one it waits for
+    // the chart, whose Jensen entry is that bisection's result when it certified the cap
+    // (the same solve: `max_delay_jensen_at_cap`), the common case.
+    let ((observer_chart, sliding_chart), (paper, (lk_delay_independent, early))) = rayon::join(charts, || {
+        rayon::join(
+            || lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),
+            || {
+                (
+                    lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi),
+                    (req.delay_dependent && !req.delay_chart).then(bisection),
+                )
+            },
+        )
+    });
+    let delay_dependent = early.or_else(|| {
+        req.delay_dependent.then(|| {
+            observer_chart
+                .as_ref()
+                .and_then(|chart| crate::delay::chart::max_delay_jensen_at_cap(chart, plant.delay.rate_bound, tol, cap))
+                .unwrap_or_else(bisection)
+        })
+    });
     let sliding =
         SlidingReport { paper, lk_delay_independent, delay_dependent, delay_chart: sliding_chart, uncertainty_enters };
     (observer_chart, sliding)

@@ -606,3 +606,43 @@ fn matched_uncertainty_leaves_the_sliding_chart_nominal() {
         }
     }
 }
+
+/// The design's `sliding.delay_dependent` (read from its delay chart when the chart's Jensen
+/// entry certified the cap) is what the bisection gives on its own: the same bound, intervals
+/// and solve, for every example whose chart reaches the cap — and, with the chart off, the
+/// bisection itself.
+#[test]
+fn the_delay_bound_read_from_the_chart_is_the_bisections() {
+    for id in ["matched", "mismatched", "route_a_unrealizable", "tradeoff"] {
+        let req = example(id);
+        let r = design(&req).expect("design computes");
+        let got = r.sliding.delay_dependent.as_ref().expect("delay-dependent bound requested");
+        let chart = r.observer.delay_chart.as_ref().expect("delay chart on by default");
+        let jensen = chart.certified.iter().find(|c| c.criterion == got.criterion).expect("chart entry");
+        assert!(jensen.hit_cap, "{id}: this test is about charts that certify the cap");
+        let alone = ftsmc_studio::delay::chart::max_delay_jensen(
+            &r.surface.form.j,
+            &r.surface.form.jd,
+            req.plant.delay.rate_bound,
+            &req.lmi,
+            got.tol_secs,
+            got.d_cap,
+        );
+        assert_eq!(got.criterion, alone.criterion, "{id}");
+        assert_eq!((got.h_max, got.hit_cap, got.certified), (alone.h_max, alone.hit_cap, alone.certified), "{id}");
+        assert_eq!(got.certified_intervals, alone.certified_intervals, "{id}");
+        assert_eq!((got.solves, got.undecided_solves), (alone.solves, alone.undecided_solves), "{id}");
+        assert_eq!(got.first_uncertified, alone.first_uncertified, "{id}");
+        assert_eq!(got.result.feasible, alone.result.feasible, "{id}");
+        assert_eq!(got.result.margin, alone.result.margin, "{id}: the same solve gives the same margin");
+        assert_eq!(got.notes, alone.notes, "{id}");
+        assert_eq!((got.tau_d, got.rate_unknown), (alone.tau_d, alone.rate_unknown), "{id}");
+        // Without the chart, the bisection runs itself.
+        let mut off = req.clone();
+        off.delay_chart = false;
+        let r_off = design(&off).expect("design computes");
+        let b = r_off.sliding.delay_dependent.as_ref().expect("delay-dependent bound requested");
+        assert!(r_off.observer.delay_chart.is_none());
+        assert_eq!((b.h_max, b.solves, b.result.margin), (alone.h_max, alone.solves, alone.result.margin), "{id}");
+    }
+}

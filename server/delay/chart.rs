@@ -189,6 +189,29 @@ pub fn max_delay_jensen(
     })
 }
 
+/// [`max_delay_jensen`] (constant delay for τD = 0, time-varying with d' ≤ τD otherwise) read
+/// from a chart of the same plant, τD, cap and tolerance, made with the LMI settings the
+/// bisection would use — when the chart's entry of that criterion certified the cap. Both
+/// searches then made the same single solve: [`Claim::UpTo`] begins with the criterion at
+/// the cap, solved to optimality, under the same exact-map predicate
+/// ([`Uncertifiable::for_chart`] is [`Uncertifiable::from_map`] of the same map), and
+/// stops when it certifies. So this is the bisection's result, without solving it again.
+/// `None` (search instead) in every other case: the two searches' grids differ below the
+/// cap.
+pub fn max_delay_jensen_at_cap(
+    chart: &DelayChart,
+    tau_d: f64,
+    tol_secs: f64,
+    d_cap: f64,
+) -> Option<lmi::DelayBoundResult> {
+    let rate = DelayRate::Bounded(tau_d);
+    let name = lmi::delay_dependent::jensen_criterion(tau_d);
+    let same_search = chart.tau_d == TauD::from(rate) && chart.d_cap == d_cap && chart.tol_secs == tol_secs;
+    let entry = chart.certified.iter().find(|c| c.criterion == name && c.claim == Claim::UpTo)?;
+    (same_search && entry.hit_cap && entry.solves == 1 && entry.result.is_feasible())
+        .then(|| lmi::DelayBoundResult::from_search(entry.clone(), rate))
+}
+
 /// The search of one criterion `f(h, settings)`, skipping what `skip` rules out: the scan
 /// and bisection points in decide mode ([`LmiSettings::stop_when_certified`]), the reported
 /// results with the chart's settings ([`lmi::intervals::certified_intervals_deciding`]).

@@ -236,9 +236,13 @@ fn rounding_level(n: usize, sum_norms: f64) -> f64 {
     8.0 * f64::EPSILON * n.max(1) as f64 * sum_norms
 }
 
+/// What [`check`] returns: the largest value over all constraints, the largest rounding
+/// level, and the per-constraint lines.
+pub type Check = (f64, f64, Vec<ConstraintCheck>);
+
 /// The independent check of the module doc at the given values: the largest value over all
 /// constraints, the largest rounding level, and the per-constraint lines.
-pub fn check(p: &LmiProblem, v: &Values) -> (f64, f64, Vec<ConstraintCheck>) {
+pub fn check(p: &LmiProblem, v: &Values) -> Check {
     let mut checks = Vec::new();
     let ok_shapes = v.mats.len() == p.mat_vars.len()
         && v.scalars.len() == p.scalar_vars.len()
@@ -298,8 +302,13 @@ pub fn check(p: &LmiProblem, v: &Values) -> (f64, f64, Vec<ConstraintCheck>) {
 pub fn certify(criterion: &str, p: &LmiProblem, sol: Solution, settings: &LmiSettings) -> LmiResult {
     let margin_tol = settings.margin_tol * sol.data_scale;
     let ran = !matches!(sol.status, LmiStatus::InvalidInput | LmiStatus::SetupError);
-    let (max_eig, rounding, checks) =
-        if ran && sol.values.all_finite() { check(p, &sol.values) } else { (f64::NAN, f64::NAN, Vec::new()) };
+    // The check of `p` at the returned values (made by `solve` already for a candidate point:
+    // the same function on the same problem and values).
+    let (max_eig, rounding, checks) = match sol.checked {
+        _ if !(ran && sol.values.all_finite()) => (f64::NAN, f64::NAN, Vec::new()),
+        Some(c) => c,
+        None => check(p, &sol.values),
+    };
     let mut notes = sol.notes;
     let solved = sol.status == LmiStatus::Solved;
     let solver_claims = solved && sol.margin > margin_tol;
@@ -418,6 +427,7 @@ mod tests {
             scaled_max_eig: -0.5,
             notes: vec![],
             solver: crate::lmi::LmiSolver::Ipm,
+            checked: None,
         };
         let r = certify("t", &p, sol, &LmiSettings::default());
         assert_eq!(r.feasible, None, "a disagreement is undecided");

@@ -794,22 +794,36 @@ pub(crate) fn bisect_pruned(
         return invalid(format!("d_cap / tol_secs = {:.1e} is too fine a search (max 1e9)", d_cap / tol_secs));
     }
     let c = certified_intervals_pruned(criterion, claim, d_cap, tol_secs, DEFAULT_GRID, &f, known_uncertifiable);
-    DelayBoundResult {
-        criterion: criterion.to_string(),
-        h_max: c.h_max,
-        certified: c.h_max > 0.0,
-        hit_cap: c.hit_cap,
-        first_uncertified: c.first_uncertified,
-        certified_intervals: c.intervals,
-        tol_secs,
-        d_cap,
-        tau_d,
-        rate_unknown,
-        solves: c.solves,
-        undecided_solves: c.undecided_solves,
-        result: c.result,
-        notes: c.notes,
+    DelayBoundResult::from_search(c, rate)
+}
+
+impl DelayBoundResult {
+    /// The bound read from a criterion's interval search `c` at delay rate `rate`
+    /// ([`certified_intervals_pruned`]: `h_max` means every delay in [0, h_max]).
+    pub fn from_search(c: super::CertifiedIntervals, rate: DelayRate) -> Self {
+        DelayBoundResult {
+            criterion: c.criterion,
+            h_max: c.h_max,
+            certified: c.h_max > 0.0,
+            hit_cap: c.hit_cap,
+            first_uncertified: c.first_uncertified,
+            certified_intervals: c.intervals,
+            tol_secs: c.tol_secs,
+            d_cap: c.d_cap,
+            tau_d: rate.tau_d().unwrap_or(f64::NAN),
+            rate_unknown: rate == DelayRate::Unknown,
+            solves: c.solves,
+            undecided_solves: c.undecided_solves,
+            result: c.result,
+            notes: c.notes,
+        }
     }
+}
+
+/// The name of [`delay_dependent`]'s criterion at τD: `jensen_constant_delay` (τD = 0) or
+/// `jensen_rcc_time_varying_delay`.
+pub fn jensen_criterion(tau_d: f64) -> &'static str {
+    if tau_d == 0.0 { "jensen_constant_delay" } else { "jensen_rcc_time_varying_delay" }
 }
 
 /// Largest delay certified by the Jensen criterion of [`delay_dependent`] (constant delay
@@ -838,7 +852,7 @@ pub fn max_delay_jensen_pruned(
     d_cap: f64,
     known_uncertifiable: &(dyn Fn(f64) -> bool + Sync),
 ) -> DelayBoundResult {
-    let name = if tau_d == 0.0 { "jensen_constant_delay" } else { "jensen_rcc_time_varying_delay" };
+    let name = jensen_criterion(tau_d);
     if let Err(e) = check_pair(a, ad).and_then(|_| Ok(tau(tau_d)?)) {
         return bisect(name, Claim::UpTo, DelayRate::Bounded(tau_d), tol_secs, d_cap, |_| {
             LmiResult::invalid(name, e.clone())

@@ -1410,6 +1410,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         scaled_max_eig: f64::NAN,
         notes: note.into_iter().collect(),
         solver: LmiSolver::Ipm,
+        checked: None,
     }
 }
 

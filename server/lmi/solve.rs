@@ -412,6 +412,10 @@ pub struct Solution {
     pub notes: Vec<String>,
     /// The solver that produced this solution.
     pub solver: LmiSolver,
+    /// The independent check of the *original* problem at `values`
+    /// ([`super::certificate::check`]), when it was already made here (a candidate point is
+    /// accepted only after it): [`super::certify`] then reads it instead of making it again.
+    pub checked: Option<super::certificate::Check>,
 }
 
 impl Solution {
@@ -426,6 +430,7 @@ impl Solution {
             scaled_max_eig: f64::NAN,
             notes: vec![note],
             solver: LmiSolver::Ipm,
+            checked: None,
         }
     }
 }
@@ -589,8 +594,8 @@ fn candidate_point(
     }
     // The check of the original problem too (every constraint below minus its rounding
     // level, as `certify` requires): a candidate that fails it is solved instead.
-    let (_, _, checks) = super::certificate::check(p, &values);
-    if checks.is_empty() || !checks.iter().all(|c| c.max_eig < -c.rounding) {
+    let checked = super::certificate::check(p, &values);
+    if checked.2.is_empty() || !checked.2.iter().all(|c| c.max_eig < -c.rounding) {
         return None;
     }
     Some(Solution {
@@ -606,6 +611,7 @@ fn candidate_point(
             -scaled_max_eig
         )],
         solver: settings.solver,
+        checked: Some(checked),
     })
 }
 
@@ -758,6 +764,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         scaled_max_eig: f64::NAN,
         notes: Vec::new(),
         solver: LmiSolver::Clarabel,
+        checked: None,
     }
 }
 
