@@ -6,8 +6,9 @@
 //! bodies that differ only in member order or spacing share an entry. A number keeps the
 //! spelling serde_json gives it (`1` and `1.0` are different keys: a miss, never a wrong hit).
 //!
-//! **What is cached.** A successful response body, with `"cached": false`; a hit returns it
-//! with `"cached": true`. These endpoints compute the same answer for the same request
+//! **What is cached.** A successful response body as the JSON text it is served as (written
+//! once from the computed document, no intermediate `serde_json::Value`), with
+//! `"cached": false` first among its members; a hit returns it with `"cached": true`. These endpoints compute the same answer for the same request
 //! (Route B's starts come from the request's seed; the parallel interval searches are
 //! deterministic, `tests/delay.rs`), except the measured times (`*_ms`), which a hit reports
 //! as they were measured when the entry was made. Errors are never cached, nor is anything
@@ -20,6 +21,17 @@ use std::collections::HashMap;
 use std::sync::Mutex;
 
 use serde_json::Value;
+
+/// `body` (the JSON text of an object) with `"cached": <cached>` as its first member; any
+/// other text unchanged.
+fn mark(body: &str, cached: bool) -> String {
+    let member = if cached { "\"cached\":true" } else { "\"cached\":false" };
+    match body.strip_prefix('{') {
+        Some(rest) if rest.trim_start().starts_with('}') => format!("{{{member}}}"),
+        Some(rest) => format!("{{{member},{rest}"),
+        None => body.to_string(),
+    }
+}
 
 /// Size of the response cache. Default 256 entries, 64 MiB.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,7 +49,8 @@ impl Default for CacheLimits {
 }
 
 struct Entry {
-    body: Value,
+    /// The body's JSON text, without the `cached` member.
+    body: String,
     size: usize,
     last_used: u64,
 }
@@ -82,7 +95,7 @@ impl ResponseCache {
     }
 
     /// The cached body for `key`, marked `"cached": true`, or `None` (counted as a miss).
-    pub fn get(&self, key: &str) -> Option<Value> {
+    pub fn get(&self, key: &str) -> Option<String> {
         if self.limits.entries == 0 {
             return None;
         }
@@ -91,40 +104,32 @@ impl ResponseCache {
         let now = st.clock;
         let hit = st.map.get_mut(key).map(|e| {
             e.last_used = now;
-            e.body.clone()
+            mark(&e.body, true)
         });
-        match hit {
-            Some(mut body) => {
-                st.hits += 1;
-                if let Value::Object(m) = &mut body {
-                    m.insert("cached".into(), Value::Bool(true));
-                }
-                Some(body)
-            }
-            None => {
-                st.misses += 1;
-                None
-            }
+        if hit.is_some() {
+            st.hits += 1;
+        } else {
+            st.misses += 1;
         }
+        hit
     }
 
-    /// Mark `body` `"cached": false`, keep a copy under `key` (evicting the least recently
-    /// used entries to stay within the limits) and return it.
-    pub fn insert(&self, key: String, mut body: Value) -> Value {
-        if let Value::Object(m) = &mut body {
-            m.insert("cached".into(), Value::Bool(false));
-        }
+    /// Keep `body` (a response's JSON text, without `cached`) under `key`, evicting the least
+    /// recently used entries to stay within the limits, and return it marked
+    /// `"cached": false`.
+    pub fn insert(&self, key: String, body: String) -> String {
+        let served = mark(&body, false);
         if self.limits.entries == 0 {
-            return body;
+            return served;
         }
-        let size = key.len() + serde_json::to_vec(&body).map_or(usize::MAX, |v| v.len());
+        let size = key.len() + served.len();
         if size > self.limits.bytes {
-            return body;
+            return served;
         }
         let mut st = self.lock();
         st.clock += 1;
         let last_used = st.clock;
-        if let Some(old) = st.map.insert(key, Entry { body: body.clone(), size, last_used }) {
+        if let Some(old) = st.map.insert(key, Entry { body, size, last_used }) {
             st.bytes -= old.size;
         }
         st.bytes += size;
@@ -134,7 +139,7 @@ impl ResponseCache {
                 st.bytes -= e.size;
             }
         }
-        body
+        served
     }
 
     /// Entries, bytes, hits and misses.
@@ -201,14 +206,18 @@ mod tests {
         assert_eq!(key("/api/lmi", b"{not json"), None);
     }
 
+    fn parsed(text: Option<String>) -> Option<Value> {
+        text.map(|t| serde_json::from_str(&t).expect("the served text is JSON"))
+    }
+
     #[test]
     fn hits_are_marked_and_the_oldest_entry_goes_first() {
         let c = ResponseCache::new(CacheLimits { entries: 2, bytes: 1 << 20 });
         assert_eq!(c.get("a"), None);
-        assert_eq!(c.insert("a".into(), json!({"x": 1})), json!({"x": 1, "cached": false}));
-        c.insert("b".into(), json!({"x": 2}));
-        assert_eq!(c.get("a"), Some(json!({"x": 1, "cached": true})));
-        c.insert("c".into(), json!({"x": 3})); // evicts b, the least recently used
+        assert_eq!(c.insert("a".into(), r#"{"x":1}"#.into()), r#"{"cached":false,"x":1}"#);
+        c.insert("b".into(), r#"{"x":2}"#.into());
+        assert_eq!(parsed(c.get("a")), Some(json!({"x": 1, "cached": true})));
+        c.insert("c".into(), r#"{"x":3}"#.into()); // evicts b, the least recently used
         assert_eq!(c.get("b"), None);
         assert!(c.get("a").is_some() && c.get("c").is_some());
         let s = c.stats();
@@ -216,15 +225,23 @@ mod tests {
     }
 
     #[test]
+    fn the_mark_is_a_member_of_any_object() {
+        assert_eq!(mark("{}", true), r#"{"cached":true}"#);
+        assert_eq!(mark("{ }", false), r#"{"cached":false}"#);
+        assert_eq!(mark(r#"{"a":{"b":[1,2]}}"#, true), r#"{"cached":true,"a":{"b":[1,2]}}"#);
+        assert_eq!(mark("[1]", true), "[1]", "not an object: unchanged");
+    }
+
+    #[test]
     fn the_byte_bound_holds_and_zero_entries_turns_it_off() {
         let c = ResponseCache::new(CacheLimits { entries: 100, bytes: 40 });
-        c.insert("k1".into(), json!({"v": "0123456789"})); // 2 + 29 bytes
-        c.insert("k2".into(), json!({"v": "0123456789"}));
+        c.insert("k1".into(), r#"{"v":"0123456789"}"#.into()); // 2 + 33 bytes
+        c.insert("k2".into(), r#"{"v":"0123456789"}"#.into());
         let s = c.stats();
         assert_eq!(s.entries, 1);
         assert!(s.bytes <= 40);
         let off = ResponseCache::new(CacheLimits { entries: 0, bytes: 1 << 20 });
-        off.insert("k".into(), json!({}));
+        assert_eq!(off.insert("k".into(), "{}".into()), r#"{"cached":false}"#);
         assert_eq!(off.get("k"), None);
     }
 }

@@ -65,22 +65,22 @@ pub(super) async fn design_request<T: Serialize + Send + 'static>(
     key: String,
     compute: fn(&DesignRequest) -> Result<T, crate::design::DesignError>,
 ) -> Result<Response, ApiError> {
-    Ok(Json(design_value(&state, dto, key, compute).await?).into_response())
+    Ok(json_text(design_text(&state, dto, key, compute).await?))
 }
 
-/// The response document of a design request (the cache's copy on a hit).
-pub(super) async fn design_value<T: Serialize + Send + 'static>(
+/// The response document of a design request, as served (the cache's copy on a hit).
+pub(super) async fn design_text<T: Serialize + Send + 'static>(
     state: &AppState,
     dto: DesignRequestDto,
     key: String,
     compute: fn(&DesignRequest) -> Result<T, crate::design::DesignError>,
-) -> Result<Value, ApiError> {
+) -> Result<String, ApiError> {
     if let Some(hit) = state.cache().get(&key) {
         return Ok(hit);
     }
     let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
     let out = on_cpu(state, move || compute(&req)).await??;
-    cache_value(state, key, &out)
+    cache_text(state, key, &out)
 }
 
 pub(in crate::api) async fn surfaces(
@@ -108,7 +108,9 @@ pub(in crate::api) async fn design(
     let name = dto.name.clone();
     let request =
         serde_json::to_string(&dto).map_err(|e| ApiError::Internal(format!("serialising the request: {e}")))?;
-    let mut report = design_value(&state, dto, key, crate::design::design).await?;
+    let text = design_text(&state, dto, key, crate::design::design).await?;
+    let mut report: Value =
+        serde_json::from_str(&text).map_err(|e| ApiError::Internal(format!("reading a report back: {e}")))?;
     // A design id has the form of every other id (32 hex digits).
     let id = crate::api::recordings::RecordingId::random().map_err(|e| ApiError::Internal(e.to_string()))?.to_string();
     let valid = report["valid"].as_bool().unwrap_or(false);

@@ -111,13 +111,14 @@ impl<T: DeserializeOwned> FromRequest<AppState> for Keyed<T> {
 /// Serialise a computed response, keep it in the cache under `key`, answer with it
 /// (`"cached": false`).
 fn cache_and_respond<T: Serialize>(state: &AppState, key: String, body: &T) -> Result<Response, ApiError> {
-    Ok(Json(cache_value(state, key, body)?).into_response())
+    Ok(json_text(cache_text(state, key, body)?))
 }
 
-/// Serialise a computed response and keep it in the cache under `key`: the document as served.
-fn cache_value<T: Serialize>(state: &AppState, key: String, body: &T) -> Result<Value, ApiError> {
-    let value = serde_json::to_value(body).map_err(|e| ApiError::Internal(format!("serialising a response: {e}")))?;
-    Ok(state.cache().insert(key, value))
+/// Serialise a computed response (once, straight to its JSON text) and keep it in the cache
+/// under `key`: the document as served.
+fn cache_text<T: Serialize>(state: &AppState, key: String, body: &T) -> Result<String, ApiError> {
+    let text = serde_json::to_string(body).map_err(|e| ApiError::Internal(format!("serialising a response: {e}")))?;
+    Ok(state.cache().insert(key, text))
 }
 
 /// Run `f` on the blocking pool once a CPU slot is free (waiting at most
