@@ -245,13 +245,13 @@ pub(in crate::api) async fn lmi(
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
             crate::lmi::criteria::tau(tau_d)?;
             let s = lmi_settings(settings)?;
-            serde_json::to_string(&on_cpu(&state, move || lmi::lk_delay_independent(&a, &ad, tau_d, &s)).await?)
+            serde_json::to_string(&on_pool(&state, move || lmi::lk_delay_independent(&a, &ad, tau_d, &s)).await?)
         }
         LmiRequestDto::Observer17 { J, Jd, tau_d, settings } => {
             let (j, jd) = square_pair(("J", "Jd"), &J, &Jd, max_n)?;
             crate::lmi::criteria::tau(tau_d)?;
             let s = lmi_settings(settings)?;
-            serde_json::to_string(&on_cpu(&state, move || lmi::observer_lmi(&j, &jd, tau_d, &s)).await?)
+            serde_json::to_string(&on_pool(&state, move || lmi::observer_lmi(&j, &jd, tau_d, &s)).await?)
         }
         LmiRequestDto::DelayDependent { A, Ad, h, tau_d, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
@@ -263,7 +263,7 @@ pub(in crate::api) async fn lmi(
                 ));
             }
             let s = lmi_settings(settings)?;
-            serde_json::to_string(&on_cpu(&state, move || lmi::delay_dependent(&a, &ad, h, tau_d, &s)).await?)
+            serde_json::to_string(&on_pool(&state, move || lmi::delay_dependent(&a, &ad, h, tau_d, &s)).await?)
         }
         LmiRequestDto::MaxDelayJensen { A, Ad, tau_d, tol_secs, d_cap, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
@@ -271,14 +271,14 @@ pub(in crate::api) async fn lmi(
             check_bisection(tol_secs, d_cap)?;
             let s = lmi_settings(settings)?;
             serde_json::to_string(
-                &on_cpu(&state, move || lmi::max_delay_jensen(&a, &ad, tau_d, &s, tol_secs, d_cap)).await?,
+                &on_pool(&state, move || lmi::max_delay_jensen(&a, &ad, tau_d, &s, tol_secs, d_cap)).await?,
             )
         }
         LmiRequestDto::SlidingLk { A, Ad, D, E, Dd, Ed, tau_d, settings } => {
             let data = sliding_data(&A, &Ad, &D, &E, &Dd, &Ed, max_n)?;
             crate::lmi::criteria::tau(tau_d)?;
             let s = lmi_settings(settings)?;
-            serde_json::to_string(&on_cpu(&state, move || lmi::sliding_lk_delay_independent(&data, tau_d, &s)).await?)
+            serde_json::to_string(&on_pool(&state, move || lmi::sliding_lk_delay_independent(&data, tau_d, &s)).await?)
         }
         LmiRequestDto::Sliding37 { A, Ad, D, E, Dd, Ed, mu1, mu2, settings } => {
             let data = sliding_data(&A, &Ad, &D, &E, &Dd, &Ed, max_n)?;
@@ -288,14 +288,14 @@ pub(in crate::api) async fn lmi(
                 }
             }
             let s = lmi_settings(settings)?;
-            serde_json::to_string(&on_cpu(&state, move || lmi::sliding_paper(&data, mu1, mu2, &s)).await?)
+            serde_json::to_string(&on_pool(&state, move || lmi::sliding_paper(&data, mu1, mu2, &s)).await?)
         }
         LmiRequestDto::MaxDelayWirtinger { A, Ad, tol_secs, d_cap, settings } => {
             let (a, ad) = square_pair(("A", "Ad"), &A, &Ad, max_n)?;
             check_bisection(tol_secs, d_cap)?;
             let s = lmi_settings(settings)?;
             serde_json::to_string(
-                &on_cpu(&state, move || lmi::max_delay_wirtinger(&a, &ad, &s, tol_secs, d_cap)).await?,
+                &on_pool(&state, move || lmi::max_delay_wirtinger(&a, &ad, &s, tol_secs, d_cap)).await?,
             )
         }
     };
@@ -317,6 +317,6 @@ pub(in crate::api) async fn delay(
     check_dims("A", &req.a, state.limits().max_n)?;
     // The same settings rules and per-request limits as POST /api/lmi.
     lmi_settings(Some(req.spec.lmi.clone()))?;
-    let chart = on_cpu(&state, move || crate::delay::delay_chart(&req.a, &req.ad, None, &req.spec)).await?;
+    let chart = on_pool(&state, move || crate::delay::delay_chart(&req.a, &req.ad, None, &req.spec)).await?;
     cache_and_respond(&state, key, &chart)
 }

@@ -37,7 +37,7 @@ pub(in crate::api) async fn check(
     ApiJson(dto): ApiJson<CheckRequestDto>,
 ) -> Result<Json<CheckResponse>, ApiError> {
     let plant = dto.plant.to_plant(state.limits().max_n)?;
-    let response = on_cpu(&state, move || {
+    let response = on_pool(&state, move || {
         let checks = assumptions::check(&plant);
         let (rd, rdd) = assumptions::matching_residuals(&plant);
         let matched = rd <= assumptions::MATCHING_TOL && rdd <= assumptions::MATCHING_TOL;
@@ -79,7 +79,7 @@ pub(super) async fn design_text<T: Serialize + Send + 'static>(
         return Ok(hit);
     }
     let req = DesignRequest::from_dto(dto, state.limits().max_n)?;
-    let out = on_cpu(state, move || compute(&req)).await??;
+    let out = on_pool(state, move || compute(&req)).await??;
     cache_text(state, key, &out)
 }
 

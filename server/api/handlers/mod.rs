@@ -136,6 +136,36 @@ async fn on_cpu<T: Send + 'static>(state: &AppState, f: impl FnOnce() -> T + Sen
     .map_err(|e| ApiError::Internal(format!("a worker failed: {e}")))
 }
 
+/// [`on_cpu`] for a pure computation (no I/O, no waiting on another thread): `f` runs on
+/// rayon's pool itself — where the parallel parts of every design, chart and scan run anyway
+/// — instead of on a blocking thread that would hand it to the pool and wait for it. Two
+/// thread hand-offs fewer per request (each a wake-up of a sleeping thread), and at most the
+/// pool's threads busy. A panic in `f` is an internal error (500), as in [`on_cpu`].
+async fn on_pool<T: Send + 'static>(state: &AppState, f: impl FnOnce() -> T + Send + 'static) -> Result<T, ApiError> {
+    let permit = tokio::time::timeout(state.limits().queue_wait, state.cpu().acquire_owned())
+        .await
+        .map_err(|_| ApiError::Busy)?
+        .map_err(|_| ApiError::Internal("the CPU semaphore was closed".into()))?;
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    rayon::spawn(move || {
+        let _permit = permit;
+        // A panic must not reach rayon's handler (which aborts the process).
+        let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+    });
+    match rx.await {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(panic)) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "a panic".into());
+            Err(ApiError::Internal(format!("a worker failed: {what}")))
+        }
+        Err(_) => Err(ApiError::Internal("a worker failed: its result was lost".into())),
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // Validation shared by the endpoints, and the signed links of a result.
 
@@ -157,4 +187,29 @@ fn signed_fields(state: &AppState, id: &str) -> Option<String> {
 /// A JSON text as a 200 response.
 fn json_text(text: String) -> Response {
     ([(header::CONTENT_TYPE, HeaderValue::from_static("application/json"))], text).into_response()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> (AppState, tempfile::TempDir) {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let st = AppState::new(dir.path().join("data"), dir.path().join("web"), Limits::default()).expect("state");
+        (st, dir)
+    }
+
+    /// A computation on the pool returns its value; one that panics is a 500 that names the
+    /// panic, and the server (and the pool) carry on.
+    #[tokio::test]
+    async fn a_panic_on_the_pool_is_an_internal_error() {
+        let (st, _dir) = state();
+        assert_eq!(on_pool(&st, || rayon::join(|| 2, || 3)).await.expect("value"), (2, 3));
+        match on_pool(&st, || -> u32 { panic!("boom") }).await {
+            Err(ApiError::Internal(msg)) => assert!(msg.contains("boom"), "{msg}"),
+            other => panic!("expected an internal error, got {other:?}"),
+        }
+        assert_eq!(on_pool(&st, || 7).await.expect("the pool still works"), 7);
+        assert_eq!(st.cpu().available_permits(), st.limits().cpu_slots.max(1), "every permit returned");
+    }
 }
