@@ -6,7 +6,7 @@
 //! Moore–Penrose pseudo-inverse, eigenvalues and the matrix exponential, plus the serde
 //! representation of matrices used in every JSON contract (nested row-major arrays).
 
-use nalgebra::{Complex, DMatrix, Dyn, SVD, Schur, SymmetricEigen};
+use nalgebra::{Complex, DMatrix, Dyn, SVD, Schur};
 use serde::{Deserialize, Serialize};
 
 /// Iteration cap for nalgebra's iterative decompositions (SVD, Schur, symmetric eigen):
@@ -282,14 +282,127 @@ pub fn max_sym_eig(m: &DMatrix<f64>) -> f64 {
     sym_eigenvalues(m).map_or(f64::NAN, |ev| ev.iter().copied().fold(f64::NEG_INFINITY, f64::max))
 }
 
-/// Eigenvalues of the symmetric part of a finite square matrix (bounded iterations).
+/// Eigenvalues of the symmetric part of a finite square matrix (bounded iterations; `None`
+/// for a non-finite entry or no convergence), without eigenvectors: nalgebra's symmetric QR
+/// algorithm (Householder tridiagonalisation, then implicit QR steps with Wilkinson shifts,
+/// as in `SymmetricEigen::try_new`) with its eigenvector updates left out — the certificates
+/// and the interior-point start need eigenvalues only, and the eigenvectors cost about as
+/// much again. Unordered, like nalgebra's.
 pub fn sym_eigenvalues(m: &DMatrix<f64>) -> Option<Vec<f64>> {
-    if !all_finite(m) {
+    if !all_finite(m) || !m.is_square() {
         return None;
     }
-    let s = (m + m.transpose()) * 0.5;
-    let n = s.nrows();
-    SymmetricEigen::try_new(s, f64::EPSILON, max_iterations(n)).map(|e| e.eigenvalues.iter().copied().collect())
+    let n = m.nrows();
+    let mut s = (m + m.transpose()) * 0.5;
+    let amax = s.camax();
+    if n == 0 || amax == 0.0 {
+        return Some(vec![0.0; n]);
+    }
+    s.unscale_mut(amax);
+    if n == 1 {
+        return Some(vec![s[(0, 0)] * amax]);
+    }
+    let (diag, off) = nalgebra::linalg::SymmetricTridiagonal::new(s).unpack_tridiagonal();
+    let (mut d, mut e): (Vec<f64>, Vec<f64>) = (diag.iter().copied().collect(), off.iter().copied().collect());
+    tridiagonal_eigenvalues(&mut d, &mut e, f64::EPSILON, max_iterations(n))?;
+    Some(d.into_iter().map(|v| v * amax).collect())
+}
+
+/// The eigenvalues of the symmetric tridiagonal matrix with diagonal `d` and off-diagonal `e`
+/// in place of `d` (`e` is destroyed): the iteration of nalgebra's
+/// `SymmetricEigen::do_decompose` without eigenvectors. `None` after `max_niter` steps.
+fn tridiagonal_eigenvalues(d: &mut [f64], e: &mut [f64], eps: f64, max_niter: usize) -> Option<()> {
+    use nalgebra::{Vector2, linalg::givens::GivensRotation};
+    let dim = d.len();
+    let mut niter = 0;
+    let (mut start, mut end) = delimit_subproblem(d, e, dim - 1, eps);
+    while end != start {
+        let subdim = end - start + 1;
+        if subdim > 2 {
+            let m = end - 1;
+            let n = end;
+            let mut vec = Vector2::new(d[start] - wilkinson_shift(d[m], d[n], e[m]), e[start]);
+            for i in start..n {
+                let j = i + 1;
+                match GivensRotation::cancel_y(&vec) {
+                    Some((rot, norm)) => {
+                        if i > start {
+                            e[i - 1] = norm;
+                        }
+                        let (mii, mjj, mij) = (d[i], d[j], e[i]);
+                        let (c, s) = (rot.c(), rot.s());
+                        let (cc, ss, cs) = (c * c, s * s, c * s);
+                        let b = cs * 2.0 * mij;
+                        d[i] = (cc * mii + ss * mjj) - b;
+                        d[j] = (ss * mii + cc * mjj) + b;
+                        e[i] = cs * (mii - mjj) + mij * (cc - ss);
+                        if i != n - 1 {
+                            vec.x = e[i];
+                            vec.y = -s * e[i + 1];
+                            e[i + 1] *= c;
+                        }
+                    }
+                    None => break,
+                }
+            }
+            if e[m].abs() <= eps * (d[m].abs() + d[n].abs()) {
+                end -= 1;
+            }
+        } else if subdim == 2 {
+            // [[a, b], [b, c]]: (a + c)/2 ± hypot((a − c)/2, b), which never fails (nalgebra
+            // takes the general 2 × 2 formula here).
+            let (a, b, c) = (d[start], e[start], d[start + 1]);
+            let (mean, r) = (0.5 * (a + c), (0.5 * (a - c)).hypot(b));
+            d[start] = mean + r;
+            d[start + 1] = mean - r;
+            end -= 1;
+        }
+        let sub = delimit_subproblem(d, e, end, eps);
+        start = sub.0;
+        end = sub.1;
+        niter += 1;
+        if niter == max_niter {
+            return None;
+        }
+    }
+    Some(())
+}
+
+/// nalgebra's `SymmetricEigen::delimit_subproblem`: the last unreduced block ending at or
+/// before `end`, zeroing the negligible off-diagonal entry that bounds it.
+fn delimit_subproblem(d: &[f64], e: &mut [f64], end: usize, eps: f64) -> (usize, usize) {
+    let mut n = end;
+    while n > 0 {
+        let m = n - 1;
+        if e[m].abs() > eps * (d[n].abs() + d[m].abs()) {
+            break;
+        }
+        n -= 1;
+    }
+    if n == 0 {
+        return (0, 0);
+    }
+    let mut new_start = n - 1;
+    while new_start > 0 {
+        let m = new_start - 1;
+        if e[m] == 0.0 || e[m].abs() <= eps * (d[new_start].abs() + d[m].abs()) {
+            e[m] = 0.0;
+            break;
+        }
+        new_start -= 1;
+    }
+    (new_start, n)
+}
+
+/// nalgebra's `wilkinson_shift`: the eigenvalue of [[tmm, tmn], [tmn, tnn]] nearer tnn.
+fn wilkinson_shift(tmm: f64, tnn: f64, tmn: f64) -> f64 {
+    let sq = tmn * tmn;
+    if sq != 0.0 {
+        let d = (tmm - tnn) * 0.5;
+        tnn - sq / (d + d.signum() * (d * d + sq).sqrt())
+    } else {
+        tnn
+    }
 }
 
 /// Smallest eigenvalue of a symmetric matrix (the symmetric part is used).
@@ -428,6 +541,39 @@ mod tests {
     }
 
     use super::*;
+
+    /// The eigenvalues without eigenvectors are nalgebra's (with them), sorted, on random
+    /// symmetric matrices of sizes 1 … 24, matrices with repeated and zero eigenvalues,
+    /// diagonal and 2 × 2 ones; the symmetric part is what counts.
+    #[test]
+    fn eigenvalues_without_vectors_are_nalgebras() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut cases: Vec<DMatrix<f64>> = Vec::new();
+        for n in 1..=24 {
+            cases.push(DMatrix::from_fn(n, n, |_, _| rng.random::<f64>() * 2.0 - 1.0));
+        }
+        let q = nalgebra::linalg::QR::new(DMatrix::from_fn(6, 6, |_, _| rng.random::<f64>() - 0.5)).q();
+        let d = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![2.0, 2.0, 2.0, -1.0, 0.0, 0.0]));
+        cases.push(&q * d * q.transpose());
+        cases.push(DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![3.0, -1.0, 2.0])));
+        cases.push(DMatrix::from_row_slice(2, 2, &[1.0, 1e-17, 1e-17, 1.0]));
+        cases.push(DMatrix::zeros(3, 3));
+        for m in cases {
+            let mut got = sym_eigenvalues(&m).expect("converges");
+            let sym = (&m + m.transpose()) * 0.5;
+            let mut want: Vec<f64> = nalgebra::SymmetricEigen::new(sym.clone()).eigenvalues.iter().copied().collect();
+            got.sort_by(f64::total_cmp);
+            want.sort_by(f64::total_cmp);
+            let scale = sym.camax().max(f64::MIN_POSITIVE);
+            for (g, w) in got.iter().zip(&want) {
+                assert!((g - w).abs() <= 1e-13 * scale, "n = {}: {g} vs {w}", m.nrows());
+            }
+            assert_eq!(got.len(), m.nrows());
+        }
+        assert_eq!(sym_eigenvalues(&DMatrix::from_row_slice(1, 1, &[f64::NAN])), None);
+        assert_eq!(sym_eigenvalues(&DMatrix::zeros(2, 3)), None);
+    }
     use nalgebra::dmatrix;
 
     #[test]
