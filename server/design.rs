@@ -399,7 +399,9 @@ fn sliding_certificates(
     // Independent searches, on rayon's pool (each result is the same on any thread count).
     // The delay-dependent bisection runs beside them without a chart; with one it waits for
     // the chart, whose Jensen entry is that bisection's result when it certified the cap
-    // (the same solve: `max_delay_jensen_at_cap`), the common case.
+    // (the same solve: `max_delay_jensen_at_cap`; every shipped example). When it did not,
+    // the bisection runs after the chart: the same work as beside it, but it can no longer
+    // fill a core the chart's sequential refinements leave idle.
     let ((observer_chart, sliding_chart), (paper, (lk_delay_independent, early))) = rayon::join(charts, || {
         rayon::join(
             || lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),

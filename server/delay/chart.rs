@@ -197,13 +197,17 @@ pub fn max_delay_jensen(
 /// ([`Uncertifiable::for_chart`] is [`Uncertifiable::from_map`] of the same map), and
 /// stops when it certifies. So this is the bisection's result, without solving it again.
 /// `None` (search instead) in every other case: the two searches' grids differ below the
-/// cap.
+/// cap, and the bisection refuses some ranges the chart searches
+/// ([`lmi::delay_dependent::bisection_range_error`]: d_cap / tol_secs > 10⁹).
 pub fn max_delay_jensen_at_cap(
     chart: &DelayChart,
     tau_d: f64,
     tol_secs: f64,
     d_cap: f64,
 ) -> Option<lmi::DelayBoundResult> {
+    if lmi::delay_dependent::bisection_range_error(tol_secs, d_cap).is_some() {
+        return None;
+    }
     let rate = DelayRate::Bounded(tau_d);
     let name = lmi::delay_dependent::jensen_criterion(tau_d);
     let same_search = chart.tau_d == TauD::from(rate) && chart.d_cap == d_cap && chart.tol_secs == tol_secs;
@@ -411,5 +415,39 @@ pub fn delay_chart(a: &DMatrix<f64>, ad: &DMatrix<f64>, robust: Option<&SlidingD
         comparison,
         chart_ms: started.elapsed().as_secs_f64() * 1e3,
         notes,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::dmatrix;
+
+    fn chart(tol_secs: f64, d_cap: f64) -> DelayChart {
+        let spec = ChartSpec { rate: DelayRate::Bounded(0.0), d_cap, tol_secs, grid: 16, lmi: LmiSettings::default() };
+        // |ad| < |a|: stable for every constant delay, so Jensen certifies the cap.
+        delay_chart(&dmatrix![-1.0], &dmatrix![0.3], None, &spec)
+    }
+
+    /// The bound read from a chart that certified the cap is the bisection's; a range the
+    /// bisection refuses (d_cap / tol_secs > 10⁹) is not read from the chart, even though the
+    /// chart searched it.
+    #[test]
+    fn the_bound_at_the_cap_is_the_bisections_or_none() {
+        let (a, ad, s) = (dmatrix![-1.0], dmatrix![0.3], LmiSettings::default());
+        let c = chart(1e-3, 10.0);
+        let got = max_delay_jensen_at_cap(&c, 0.0, 1e-3, 10.0).expect("the chart certified the cap");
+        let alone = max_delay_jensen(&a, &ad, 0.0, &s, 1e-3, 10.0);
+        assert_eq!((got.h_max, got.hit_cap, got.solves), (alone.h_max, alone.hit_cap, alone.solves));
+        assert_eq!((got.h_max, got.result.margin), (10.0, alone.result.margin));
+        // Another cap or tolerance than the chart's: not read from it.
+        assert!(max_delay_jensen_at_cap(&c, 0.0, 1e-3, 5.0).is_none());
+        assert!(max_delay_jensen_at_cap(&c, 0.0, 2e-3, 10.0).is_none());
+        assert!(max_delay_jensen_at_cap(&c, 0.1, 1e-3, 10.0).is_none(), "another τD");
+        // Too fine for the bisection: it refuses, so the chart's certificate is not its answer.
+        let fine = chart(1e-9, 10.0);
+        assert!(fine.certified.iter().any(|e| e.criterion == "jensen_constant_delay" && e.hit_cap));
+        assert!(max_delay_jensen_at_cap(&fine, 0.0, 1e-9, 10.0).is_none());
+        assert!(!max_delay_jensen(&a, &ad, 0.0, &s, 1e-9, 10.0).certified);
     }
 }

@@ -781,20 +781,29 @@ pub(crate) fn bisect_pruned(
         result: LmiResult::invalid(criterion, e.clone()),
         notes: vec![e],
     };
-    if !(tol_secs.is_finite() && tol_secs > 0.0) {
-        return invalid(format!("tol_secs must be finite and > 0, got {tol_secs}"));
-    }
-    if !(d_cap.is_finite() && d_cap > 0.0) {
-        return invalid(format!("d_cap must be finite and > 0, got {d_cap}"));
-    }
-    if !(tol_secs < d_cap) {
-        return invalid(format!("tol_secs must be below d_cap = {d_cap}, got {tol_secs}"));
-    }
-    if d_cap / tol_secs > 1e9 {
-        return invalid(format!("d_cap / tol_secs = {:.1e} is too fine a search (max 1e9)", d_cap / tol_secs));
+    if let Some(e) = bisection_range_error(tol_secs, d_cap) {
+        return invalid(e);
     }
     let c = certified_intervals_pruned(criterion, claim, d_cap, tol_secs, DEFAULT_GRID, &f, known_uncertifiable);
     DelayBoundResult::from_search(c, rate)
+}
+
+/// Why a largest-delay search on (0, d_cap] to `tol_secs` is refused ([`bisect_pruned`]), or
+/// `None` when it runs.
+pub fn bisection_range_error(tol_secs: f64, d_cap: f64) -> Option<String> {
+    if !(tol_secs.is_finite() && tol_secs > 0.0) {
+        return Some(format!("tol_secs must be finite and > 0, got {tol_secs}"));
+    }
+    if !(d_cap.is_finite() && d_cap > 0.0) {
+        return Some(format!("d_cap must be finite and > 0, got {d_cap}"));
+    }
+    if !(tol_secs < d_cap) {
+        return Some(format!("tol_secs must be below d_cap = {d_cap}, got {tol_secs}"));
+    }
+    if d_cap / tol_secs > 1e9 {
+        return Some(format!("d_cap / tol_secs = {:.1e} is too fine a search (max 1e9)", d_cap / tol_secs));
+    }
+    None
 }
 
 impl DelayBoundResult {

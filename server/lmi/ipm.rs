@@ -1203,12 +1203,14 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
     let mut smallest = 0.0f64;
     for (b, sk) in prog.blocks.iter().zip(&s0) {
         if b.scalars.iter().any(|s| s.col == prog.t) {
-            smallest = smallest.min(sk.symmetric_eigenvalues().iter().copied().fold(f64::INFINITY, f64::min));
+            // Bounded iterations (NaN when they do not converge, then no start).
+            let e = crate::linalg::min_sym_eig(sk);
+            smallest = if e.is_nan() || smallest.is_nan() { f64::NAN } else { smallest.min(e) };
         }
     }
     for (row, &s) in prog.lp.iter().zip(&sl0) {
         if row.coeffs.iter().any(|&(c, g)| c == prog.t && g > 0.0) {
-            smallest = smallest.min(s);
+            smallest = if smallest.is_nan() { smallest } else { smallest.min(s) };
         }
     }
     if !smallest.is_finite() {

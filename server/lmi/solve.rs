@@ -415,7 +415,7 @@ pub struct Solution {
     /// The independent check of the *original* problem at `values`
     /// ([`super::certificate::check`]), when it was already made here (a candidate point is
     /// accepted only after it): [`super::certify`] then reads it instead of making it again.
-    pub checked: Option<super::certificate::Check>,
+    pub(crate) checked: Option<super::certificate::Check>,
 }
 
 impl Solution {

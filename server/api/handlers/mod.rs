@@ -148,9 +148,11 @@ async fn on_pool<T: Send + 'static>(state: &AppState, f: impl FnOnce() -> T + Se
         .map_err(|_| ApiError::Internal("the CPU semaphore was closed".into()))?;
     let (tx, rx) = tokio::sync::oneshot::channel();
     rayon::spawn(move || {
-        let _permit = permit;
-        // A panic must not reach rayon's handler (which aborts the process).
-        let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
+        // A panic must not reach rayon's handler (which aborts the process). The slot is
+        // free before the answer is sent, so the next request can take it at once.
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+        drop(permit);
+        let _ = tx.send(r);
     });
     match rx.await {
         Ok(Ok(v)) => Ok(v),
