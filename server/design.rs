@@ -397,18 +397,20 @@ fn sliding_certificates(
     let bisection =
         || crate::delay::chart::max_delay_jensen(&form.j, &form.jd, plant.delay.rate_bound, &req.lmi, tol, cap);
     // Independent searches, on rayon's pool (each result is the same on any thread count).
-    // The delay-dependent bisection runs beside them without a chart; with one it waits for
-    // the chart, whose Jensen entry is that bisection's result when it certified the cap
-    // (the same solve: `max_delay_jensen_at_cap`; every shipped example). When it did not,
-    // the bisection runs after the chart: the same work as beside it, but it can no longer
-    // fill a core the chart's sequential refinements leave idle.
+    // The chart's Jensen entry is the delay-dependent bisection's result when it certified
+    // the cap (the same solve: `max_delay_jensen_at_cap`; every shipped example), so the
+    // bisection waits for the chart when that can happen, and runs beside the other searches
+    // when it cannot: without a chart, or when the exact map is unstable below the cap. Should
+    // the chart still not certify the cap, the bisection runs after it (the same work).
     let ((observer_chart, sliding_chart), (paper, (lk_delay_independent, early))) = rayon::join(charts, || {
         rayon::join(
             || lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),
             || {
+                let from_chart =
+                    req.delay_chart && crate::delay::chart::cap_may_be_certified(&form.j, &form.jd, cap, tol);
                 (
                     lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi),
-                    (req.delay_dependent && !req.delay_chart).then(bisection),
+                    (req.delay_dependent && !from_chart).then(bisection),
                 )
             },
         )

@@ -216,6 +216,15 @@ pub fn max_delay_jensen_at_cap(
         .then(|| lmi::DelayBoundResult::from_search(entry.clone(), rate))
 }
 
+/// Whether a chart of x' = A x + Ad x(t − d) to `d_cap` can certify a claim on [0, d_cap]: false
+/// when the constant-delay exact map has an unstable delay in it (no sound criterion
+/// certifies the cap then, [`Uncertifiable::up_to`]), true otherwise — also when the map
+/// cannot be computed. The design asks it to know, before its chart, whether the chart could
+/// stand in for the delay-dependent bisection ([`max_delay_jensen_at_cap`]).
+pub fn cap_may_be_certified(a: &DMatrix<f64>, ad: &DMatrix<f64>, d_cap: f64, tol_secs: f64) -> bool {
+    exact_map(a, ad, d_cap).ok().and_then(|m| Uncertifiable::from_map(&m, tol_secs)).is_none_or(|u| !u.up_to(d_cap))
+}
+
 /// The search of one criterion `f(h, settings)`, skipping what `skip` rules out: the scan
 /// and bisection points in decide mode ([`LmiSettings::stop_when_certified`]), the reported
 /// results with the chart's settings ([`lmi::intervals::certified_intervals_deciding`]).
@@ -449,5 +458,18 @@ mod tests {
         assert!(fine.certified.iter().any(|e| e.criterion == "jensen_constant_delay" && e.hit_cap));
         assert!(max_delay_jensen_at_cap(&fine, 0.0, 1e-9, 10.0).is_none());
         assert!(!max_delay_jensen(&a, &ad, 0.0, &s, 1e-9, 10.0).certified);
+    }
+
+    /// The cap can be certified exactly when the exact map is stable up to it. x' = −x +
+    /// 0.3 x(t − d) is stable for every delay (|0.3| < 1). x' = −x − 2x(t − d) is stable at
+    /// d = 0 (s = −3) and crosses at s = iω with 1 + 2cos ωd = 0, ω = 2 sin ωd, so ω = √3 and
+    /// ωd = 2π/3: d = 2π/(3√3) ≈ 1.209. x' = x is unstable at d = 0.
+    #[test]
+    fn the_cap_is_certifiable_only_below_the_first_unstable_delay() {
+        assert!(cap_may_be_certified(&dmatrix![-1.0], &dmatrix![0.3], 10.0, 1e-3));
+        let (a, ad) = (dmatrix![-1.0], dmatrix![-2.0]);
+        assert!(cap_may_be_certified(&a, &ad, 1.0, 1e-3));
+        assert!(!cap_may_be_certified(&a, &ad, 1.5, 1e-3));
+        assert!(!cap_may_be_certified(&dmatrix![1.0], &dmatrix![0.0], 1.0, 1e-3));
     }
 }
