@@ -406,12 +406,10 @@ fn sliding_certificates(
         rayon::join(
             || lmi::sliding_paper(data, c.mu1, c.mu2, &req.lmi),
             || {
-                let from_chart =
-                    req.delay_chart && crate::delay::chart::cap_may_be_certified(&form.j, &form.jd, cap, tol);
-                (
-                    lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi),
-                    (req.delay_dependent && !from_chart).then(bisection),
-                )
+                // The exact map is asked only when the bisection and the chart are both wanted.
+                let beside = req.delay_dependent
+                    && !(req.delay_chart && crate::delay::chart::cap_may_be_certified(&form.j, &form.jd, cap, tol));
+                (lmi::sliding_lk_delay_independent(data, plant.delay.rate_bound, &req.lmi), beside.then(bisection))
             },
         )
     });

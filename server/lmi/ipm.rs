@@ -1203,14 +1203,21 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
     let mut smallest = 0.0f64;
     for (b, sk) in prog.blocks.iter().zip(&s0) {
         if b.scalars.iter().any(|s| s.col == prog.t) {
-            // Bounded iterations (NaN when they do not converge, then no start).
+            // Bounded iterations: NaN when they do not converge (then there is no start).
             let e = crate::linalg::min_sym_eig(sk);
-            smallest = if e.is_nan() || smallest.is_nan() { f64::NAN } else { smallest.min(e) };
+            if e.is_nan() {
+                return Solution::failed(
+                    p,
+                    LmiStatus::NumericalError,
+                    "interior-point start: the eigenvalues of a slack did not converge".into(),
+                );
+            }
+            smallest = smallest.min(e);
         }
     }
     for (row, &s) in prog.lp.iter().zip(&sl0) {
         if row.coeffs.iter().any(|&(c, g)| c == prog.t && g > 0.0) {
-            smallest = if smallest.is_nan() { smallest } else { smallest.min(s) };
+            smallest = smallest.min(s);
         }
     }
     if !smallest.is_finite() {
