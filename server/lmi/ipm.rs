@@ -82,7 +82,7 @@ use faer::Par;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
 use faer::linalg::matmul::triangular::{self, BlockStructure};
-use nalgebra::{Cholesky, DMatrix};
+use nalgebra::DMatrix;
 
 use super::model::{LmiProblem, MatKind, ScalarKind, Term, Values};
 use super::solve::{LmiSettings, LmiSolver, LmiStatus, Solution};
@@ -158,6 +158,8 @@ struct SparseMap {
     start: Vec<usize>,
     /// Index into vec(F) of each nonzero.
     rows: Vec<usize>,
+    /// The (row, column) of each nonzero in F (`rows` split once, not per iteration).
+    ab: Vec<(u32, u32)>,
     /// Value of each nonzero.
     vals: Vec<f64>,
 }
@@ -210,8 +212,13 @@ fn sparse_map(b: &Block, vars: &[VarLayout], limit: usize) -> Option<SparseMap> 
     cols.extend(b.scalars.iter().map(|s| s.col));
     cols.sort_unstable();
     cols.dedup();
-    let mut map =
-        SparseMap { cols: Vec::with_capacity(cols.len()), start: vec![0], rows: Vec::new(), vals: Vec::new() };
+    let mut map = SparseMap {
+        cols: Vec::with_capacity(cols.len()),
+        start: vec![0],
+        rows: Vec::new(),
+        ab: Vec::new(),
+        vals: Vec::new(),
+    };
     let mut buf = vec![0.0; n * n];
     for &c in &cols {
         for h in &b.halves {
@@ -241,6 +248,8 @@ fn sparse_map(b: &Block, vars: &[VarLayout], limit: usize) -> Option<SparseMap> 
         for (i, v) in buf.iter_mut().enumerate() {
             if *v != 0.0 {
                 map.rows.push(i);
+                // Block dimensions are far below 2³²: the casts are exact.
+                map.ab.push(((i % n) as u32, (i / n) as u32));
                 map.vals.push(*v);
                 *v = 0.0;
             }
@@ -464,23 +473,25 @@ impl MarginProgram {
 
     /// The matrix variables at y.
     fn var_values(&self, y: &[f64]) -> Vec<DMatrix<f64>> {
-        self.vars
-            .iter()
-            .map(|v| {
-                let mut x = DMatrix::zeros(v.rows, v.cols);
-                for (k, un) in v.unknowns.iter().enumerate() {
-                    for &(a, b) in un.positions() {
-                        x[(a, b)] = y[v.off + k];
-                    }
-                }
-                x
-            })
-            .collect()
+        let mut xs: Vec<DMatrix<f64>> = self.vars.iter().map(|v| DMatrix::zeros(v.rows, v.cols)).collect();
+        self.var_values_into(y, &mut xs);
+        xs
     }
 
-    /// `F_k(y)` of block k, given the matrix variables at y.
-    fn apply_block(&self, b: &Block, xs: &[DMatrix<f64>], y: &[f64]) -> DMatrix<f64> {
-        let mut out = DMatrix::zeros(b.dim, b.dim);
+    /// The matrix variables at y, into `xs` (shaped by [`Self::var_values`]).
+    fn var_values_into(&self, y: &[f64], xs: &mut [DMatrix<f64>]) {
+        for (v, x) in self.vars.iter().zip(xs) {
+            for (k, un) in v.unknowns.iter().enumerate() {
+                for &(a, b) in un.positions() {
+                    x[(a, b)] = y[v.off + k];
+                }
+            }
+        }
+    }
+
+    /// `F_k(y)` of block k into `out` (b.dim square), given the matrix variables at y.
+    fn apply_block_into(&self, b: &Block, xs: &[DMatrix<f64>], y: &[f64], out: &mut DMatrix<f64>) {
+        out.fill(0.0);
         if let Some(sp) = &b.sparse {
             let o = out.as_mut_slice();
             for (k, &c) in sp.cols.iter().enumerate() {
@@ -492,7 +503,7 @@ impl MarginProgram {
                     o[sp.rows[i]] += sp.vals[i] * yc;
                 }
             }
-            return out;
+            return;
         }
         for h in &b.halves {
             let x = &xs[h.var];
@@ -501,9 +512,8 @@ impl MarginProgram {
             view += prod * h.w;
         }
         for s in &b.scalars {
-            out += &s.c * y[s.col];
+            *out += &s.c * y[s.col];
         }
-        out
     }
 
     /// `g_lᵀ y` of row l.
@@ -513,16 +523,39 @@ impl MarginProgram {
 
     /// The slacks at y: `S_k = C_k − F_k(y)` and `s_l = c_l − g_lᵀy`.
     fn slacks(&self, y: &[f64]) -> (Vec<DMatrix<f64>>, Vec<f64>) {
-        let xs = self.var_values(y);
-        let s = self.blocks.iter().map(|b| &b.c - self.apply_block(b, &xs, y)).collect();
-        let sl = self.lp.iter().map(|r| r.rhs - Self::apply_row(r, y)).collect();
+        let mut xs = self.var_values(y);
+        let mut s: Vec<DMatrix<f64>> = self.blocks.iter().map(|b| DMatrix::zeros(b.dim, b.dim)).collect();
+        let mut sl = vec![0.0; self.lp.len()];
+        self.slacks_into(y, &mut xs, &mut s, &mut sl);
         (s, sl)
     }
 
-    /// `F(Δy)` of every block and `g_lᵀΔy` of every row (the linear part only).
+    /// [`Self::slacks`] into `s`, `sl` (`xs`: scratch shaped by [`Self::var_values`]).
+    fn slacks_into(&self, y: &[f64], xs: &mut [DMatrix<f64>], s: &mut [DMatrix<f64>], sl: &mut [f64]) {
+        self.var_values_into(y, xs);
+        for (b, sk) in self.blocks.iter().zip(s.iter_mut()) {
+            self.apply_block_into(b, xs, y, sk);
+            sk.zip_apply(&b.c, |f, c| *f = c - *f);
+        }
+        for (r, v) in self.lp.iter().zip(sl.iter_mut()) {
+            *v = r.rhs - Self::apply_row(r, y);
+        }
+    }
+
+    /// `F(Δy)` of every block and `g_lᵀΔy` of every row (the linear part only; the solve
+    /// applies it through [`Self::apply_block_into`]).
+    #[cfg(test)]
     fn apply_linear(&self, dy: &[f64]) -> (Vec<DMatrix<f64>>, Vec<f64>) {
         let xs = self.var_values(dy);
-        let f = self.blocks.iter().map(|b| self.apply_block(b, &xs, dy)).collect();
+        let f = self
+            .blocks
+            .iter()
+            .map(|b| {
+                let mut out = DMatrix::zeros(b.dim, b.dim);
+                self.apply_block_into(b, &xs, dy, &mut out);
+                out
+            })
+            .collect();
         let fl = self.lp.iter().map(|r| Self::apply_row(r, dy)).collect();
         (f, fl)
     }
@@ -562,20 +595,27 @@ impl MarginProgram {
     /// `𝒜(G, gl)`: the adjoint over every block and row.
     fn adjoint(&self, g: &[DMatrix<f64>], gl: &[f64]) -> Vec<f64> {
         let mut out = vec![0.0; self.m];
+        self.adjoint_into(g, gl, &mut out);
+        out
+    }
+
+    /// [`Self::adjoint`] into `out` (resized to m).
+    fn adjoint_into(&self, g: &[DMatrix<f64>], gl: &[f64], out: &mut Vec<f64>) {
+        out.clear();
+        out.resize(self.m, 0.0);
         for (b, gk) in self.blocks.iter().zip(g) {
-            self.adjoint_block(b, gk, &mut out);
+            self.adjoint_block(b, gk, out);
         }
         for (row, &x) in self.lp.iter().zip(gl) {
             for &(c, gv) in &row.coeffs {
                 out[c] += gv * x;
             }
         }
-        out
     }
 
     /// The Schur complement `M_ij = Σ_k tr(F_{k,i} X_k F_{k,j} Z_k) + Σ_l g_{l,i} d_l g_{l,j}`
     /// (column-major, m × m).
-    fn schur(&self, x: &[DMatrix<f64>], z: &[DMatrix<f64>], d: &[f64]) -> DMatrix<f64> {
+    fn schur(&self, x: &[DMatrix<f64>], z: &[DMatrix<f64>], d: &[f64], scratch: &mut SchurScratch) -> DMatrix<f64> {
         let m = self.m;
         let mut mm = DMatrix::<f64>::zeros(m, m);
         // Pairs of halves, stacked per (variable, variable, transposition) over every block;
@@ -587,12 +627,11 @@ impl MarginProgram {
         let paths: Vec<SchurPath> =
             self.blocks.iter().map(|b| b.schur_path(self.direct_flops, self.gram_dim)).collect();
         let direct: Vec<bool> = paths.iter().map(|p| *p != SchurPath::Halves).collect();
-        let mut g = Vec::new();
-        let mut gram = GramScratch::default();
+        let SchurScratch { direct: g, gram } = scratch;
         for (((b, xk), zk), path) in self.blocks.iter().zip(x).zip(z).zip(&paths) {
             let Some(sp) = b.sparse.as_ref().filter(|_| *path != SchurPath::Halves) else { continue };
             if !(*path == SchurPath::Gram && gram.add(sp, b.dim, xk, zk, &mut mm)) {
-                schur_direct(sp, b.dim, xk, zk, &mut mm, &mut g);
+                schur_direct(sp, b.dim, xk, zk, &mut mm, g);
             }
         }
         for (b, _) in self.blocks.iter().zip(&direct).filter(|(_, d)| !**d) {
@@ -742,36 +781,74 @@ impl Block {
 /// product `L_zᵀ [T_1 … T_m]` with `T_j = F_j L_x` read from F_j's nonzeros (≤ N each): work
 /// N·nnz + N³m_k + N²m_k² (a triangular factor times T, and the lower triangle of BᵀB), all
 /// but the first in faer's dense products.
+/// Scratch of [`MarginProgram::schur`], kept across iterations: the direct path's
+/// `X F_j Z` and the Gram path's buffers.
+#[derive(Default)]
+struct SchurScratch {
+    direct: Vec<f64>,
+    gram: GramScratch,
+}
+
 #[derive(Default)]
 struct GramScratch {
     t: Vec<f64>,
     b: Vec<f64>,
     g: Vec<f64>,
+    /// The lower Cholesky factors of X and Z (strict upper triangle zero).
+    lx: DMatrix<f64>,
+    lz: DMatrix<f64>,
+}
+
+/// Make `a` n × n (contents unspecified), reallocating only when its shape differs
+/// (nalgebra's `resize_mut` reallocates on every call).
+fn square(a: &mut DMatrix<f64>, n: usize) {
+    if a.shape() != (n, n) {
+        *a = DMatrix::zeros(n, n);
+    }
+}
+
+/// `l` ← the lower Cholesky factor of the symmetric `a` (lower triangle read), its strict
+/// upper triangle zero; false when `a` is not numerically positive definite.
+fn lower_factor_into(l: &mut DMatrix<f64>, a: &DMatrix<f64>) -> bool {
+    let n = a.nrows();
+    square(l, n);
+    l.copy_from(a);
+    if !cholesky_lower_in_place(l.as_mut_slice(), n) {
+        return false;
+    }
+    let ls = l.as_mut_slice();
+    for j in 1..n {
+        ls[j * n..j * n + j].fill(0.0);
+    }
+    true
 }
 
 impl GramScratch {
     /// Add the block's `M_ij` for every pair of its y-columns to `mm`; false (nothing added)
     /// when X or Z has no Cholesky factor (the caller then takes the direct path).
     fn add(&mut self, sp: &SparseMap, n: usize, x: &DMatrix<f64>, z: &DMatrix<f64>, mm: &mut DMatrix<f64>) -> bool {
-        let (Some(cx), Some(cz)) = (Cholesky::new(x.clone()), Cholesky::new(z.clone())) else { return false };
-        let (lx, lz) = (cx.l(), cz.l());
+        if !(lower_factor_into(&mut self.lx, x) && lower_factor_into(&mut self.lz, z)) {
+            return false;
+        }
+        let (lx, lz) = (&self.lx, &self.lz);
         let mk = sp.cols.len();
         // T (N × N·m_k): block j is T_j = F_j L_x, T_j[a, r] = Σ_b F_j[a, b] L_x[b, r].
         self.t.clear();
         self.t.resize(n * n * mk, 0.0);
         let ls = lx.as_slice();
         for kj in 0..mk {
-            let base = kj * n * n;
+            let tj = &mut self.t[kj * n * n..(kj + 1) * n * n];
             for idx in sp.start[kj]..sp.start[kj + 1] {
-                let (a, b, v) = (sp.rows[idx] % n, sp.rows[idx] / n, sp.vals[idx]);
+                let ((a, b), v) = (sp.ab[idx], sp.vals[idx]);
+                let (a, b) = (a as usize, b as usize);
                 // L_x[b, r] is nonzero for r ≤ b only.
                 for r in 0..=b {
-                    self.t[base + r * n + a] += v * ls[r * n + b];
+                    tj[r * n + a] += v * ls[r * n + b];
                 }
             }
         }
         // B = L_zᵀ T: block j is L_zᵀ F_j L_x, whose vec is column j of B read as N² × m_k.
-        self.b.clear();
+        // Overwritten whole by the product (Accum::Replace): sized, not cleared.
         self.b.resize(n * n * mk, 0.0);
         let lzf = faer::MatRef::from_column_major_slice(lz.as_slice(), n, n);
         let tf = faer::MatRef::from_column_major_slice(&self.t, n, n * mk);
@@ -780,7 +857,7 @@ impl GramScratch {
             (BlockStructure::Rectangular, BlockStructure::TriangularUpper, BlockStructure::TriangularLower);
         triangular::matmul(bf, rect, faer::Accum::Replace, lzf.transpose(), upper, tf, rect, 1.0, Par::Seq);
         // BᵀB is symmetric: its lower triangle only, mirrored into M.
-        self.g.clear();
+        // Its lower triangle is overwritten (Accum::Replace) and only that is read.
         self.g.resize(mk * mk, 0.0);
         let bm = faer::MatRef::from_column_major_slice(&self.b, n * n, mk);
         let gf = faer::MatMut::from_column_major_slice_mut(&mut self.g, mk, mk);
@@ -807,7 +884,8 @@ fn schur_direct(sp: &SparseMap, n: usize, x: &DMatrix<f64>, z: &DMatrix<f64>, mm
         g.clear();
         g.resize(n * n, 0.0);
         for idx in sp.start[kj]..sp.start[kj + 1] {
-            let (a, b, v) = (sp.rows[idx] % n, sp.rows[idx] / n, sp.vals[idx]);
+            let ((a, b), v) = (sp.ab[idx], sp.vals[idx]);
+            let (a, b) = (a as usize, b as usize);
             let xa = &xs[a * n..(a + 1) * n];
             for col in 0..n {
                 let zb = v * zs[col * n + b];
@@ -959,7 +1037,7 @@ fn cholesky_lower_in_place(a: &mut [f64], n: usize) -> bool {
 
 /// Whether `m + a·d` (symmetric, lower triangle read) is numerically positive definite: an
 /// unpivoted Cholesky factorisation of it in `buf` (same shape) succeeds, every pivot > 0 —
-/// the test `nalgebra::Cholesky::new` makes, without allocating.
+/// the test `nalgebra::Cholesky::new` makes, without allocating ([`cholesky_lower_in_place`]).
 fn positive_definite(buf: &mut DMatrix<f64>, m: &DMatrix<f64>, d: &DMatrix<f64>, a: f64) -> bool {
     let n = m.nrows();
     let (ms, ds) = (m.as_slice(), d.as_slice());
@@ -969,26 +1047,7 @@ fn positive_definite(buf: &mut DMatrix<f64>, m: &DMatrix<f64>, d: &DMatrix<f64>,
             b[j * n + i] = ms[j * n + i] + a * ds[j * n + i];
         }
     }
-    for j in 0..n {
-        // Column j of L: b[j*n + i] for i ≥ j, after the updates of columns 0..j.
-        let mut pivot = b[j * n + j];
-        for k in 0..j {
-            pivot -= b[k * n + j] * b[k * n + j];
-        }
-        if !(pivot > 0.0) {
-            return false;
-        }
-        let l = pivot.sqrt();
-        b[j * n + j] = l;
-        for i in j + 1..n {
-            let mut v = b[j * n + i];
-            for k in 0..j {
-                v -= b[k * n + i] * b[k * n + j];
-            }
-            b[j * n + i] = v / l;
-        }
-    }
-    true
+    cholesky_lower_in_place(b, n)
 }
 
 /// `A ← ½(A + Aᵀ)` (square A), in place.
@@ -1013,26 +1072,94 @@ fn inner(x: &[DMatrix<f64>], s: &[DMatrix<f64>], xl: &[f64], sl: &[f64]) -> f64 
     x.iter().zip(s).map(|(a, b)| a.dot(b)).sum::<f64>() + xl.iter().zip(sl).map(|(a, b)| a * b).sum::<f64>()
 }
 
-/// The primal and dual slack factors of one iterate.
-struct Factors {
-    /// S_k⁻¹.
-    z: Vec<DMatrix<f64>>,
+/// Largest block dimension whose products and factors in an iteration are plain loops
+/// ([`gemm_small`], [`inverse_into`]); above it nalgebra's (packed gemm, its Cholesky).
+const SMALL_BLOCK_DIM: usize = 32;
+
+/// `C ← α·A·B + β·C` (column-major; C already m × n): plain loops, vectorised over the rows,
+/// with no packing and no allocation when every dimension is at most [`SMALL_BLOCK_DIM`]
+/// (an iteration's blocks: a packed gemm's set-up and buffer cost more than such a
+/// product); nalgebra's gemm above.
+fn gemm_small(c: &mut DMatrix<f64>, alpha: f64, a: &DMatrix<f64>, b: &DMatrix<f64>, beta: f64) {
+    let (m, k, n) = (a.nrows(), a.ncols(), b.ncols());
+    if m.max(k).max(n) > SMALL_BLOCK_DIM {
+        c.gemm(alpha, a, b, beta);
+        return;
+    }
+    let (av, bv) = (a.as_slice(), b.as_slice());
+    let cv = c.as_mut_slice();
+    for j in 0..n {
+        let cj = &mut cv[j * m..(j + 1) * m];
+        if beta == 0.0 {
+            cj.fill(0.0);
+        } else if beta != 1.0 {
+            cj.iter_mut().for_each(|v| *v *= beta);
+        }
+        for p in 0..k {
+            let w = alpha * bv[j * k + p];
+            if w == 0.0 {
+                continue;
+            }
+            for (cv, av) in cj.iter_mut().zip(&av[p * m..(p + 1) * m]) {
+                *cv += w * av;
+            }
+        }
+    }
 }
 
-fn factor_slacks(s: &[DMatrix<f64>]) -> Option<Factors> {
-    let mut z = Vec::with_capacity(s.len());
-    for sk in s {
-        let mut zk = Cholesky::new(sk.clone())?.inverse();
-        sym_in_place(&mut zk);
-        z.push(zk);
+/// `z` ← S⁻¹, symmetric, for a symmetric positive definite `s` (lower triangle read), with
+/// `l` as scratch; false when S is not numerically positive definite (no pivot > 0). Up to
+/// [`SMALL_BLOCK_DIM`]: S = LLᵀ, L⁻¹ by forward substitution, S⁻¹ = L⁻ᵀL⁻¹ (its lower
+/// triangle, mirrored), all in place; above it nalgebra's Cholesky inverse, symmetrised.
+fn inverse_into(z: &mut DMatrix<f64>, l: &mut DMatrix<f64>, s: &DMatrix<f64>) -> bool {
+    let n = s.nrows();
+    if n > SMALL_BLOCK_DIM {
+        let Some(c) = nalgebra::Cholesky::new(s.clone()) else { return false };
+        *z = c.inverse();
+        sym_in_place(z);
+        // nalgebra takes the square root of a NaN pivot: refuse what is not finite.
+        return z.iter().all(|v| v.is_finite());
     }
-    Some(Factors { z })
+    if !lower_factor_into(l, s) {
+        return false;
+    }
+    // L⁻¹ in place (lower triangular), column by column: L⁻¹[j, j] = 1/L[j, j] and, for
+    // i > j, L⁻¹[i, j] = −(Σ_{j≤k<i} L[i, k] L⁻¹[k, j]) / L[i, i].
+    let lv = l.as_mut_slice();
+    for j in 0..n {
+        lv[j * n + j] = 1.0 / lv[j * n + j];
+        for i in j + 1..n {
+            let mut acc = 0.0;
+            for k in j..i {
+                acc += lv[k * n + i] * lv[j * n + k];
+            }
+            lv[j * n + i] = -acc / lv[i * n + i];
+        }
+    }
+    // Z[i, j] = Σ_{k ≥ max(i, j)} L⁻¹[k, i] L⁻¹[k, j] (i ≥ j): dot products of columns.
+    square(z, n);
+    let zv = z.as_mut_slice();
+    for j in 0..n {
+        for i in j..n {
+            let acc: f64 = lv[j * n + i..(j + 1) * n].iter().zip(&lv[i * n + i..(i + 1) * n]).map(|(a, b)| a * b).sum();
+            zv[j * n + i] = acc;
+            zv[i * n + j] = acc;
+        }
+    }
+    true
+}
+
+/// `z_k ← S_k⁻¹` for every block ([`inverse_into`]); false when a slack is not positive
+/// definite (`z` then partly overwritten).
+fn factor_slacks_into(z: &mut [DMatrix<f64>], l: &mut DMatrix<f64>, s: &[DMatrix<f64>]) -> bool {
+    z.iter_mut().zip(s).all(|(zk, sk)| inverse_into(zk, l, sk))
 }
 
 /// Primal residual (‖·‖∞) below which a direction is refined against the operator.
 const REFINE_BELOW: f64 = 1e-6;
 
 /// One search direction: ΔX, Δx, Δy, ΔS, Δs.
+#[derive(Clone)]
 struct Direction {
     dx: Vec<DMatrix<f64>>,
     dxl: Vec<f64>,
@@ -1041,78 +1168,147 @@ struct Direction {
     dsl: Vec<f64>,
 }
 
+impl Direction {
+    /// Zeros shaped like the program's blocks, rows and unknowns.
+    fn zeros(prog: &MarginProgram) -> Self {
+        let blocks = || prog.blocks.iter().map(|b| DMatrix::zeros(b.dim, b.dim)).collect::<Vec<_>>();
+        Self {
+            dx: blocks(),
+            dxl: vec![0.0; prog.lp.len()],
+            dy: vec![0.0; prog.m],
+            ds: blocks(),
+            dsl: vec![0.0; prog.lp.len()],
+        }
+    }
+}
+
+/// The buffers of one interior-point solve, allocated once: every iteration's directions,
+/// residuals and trial slacks are written into them, so the iteration itself allocates only
+/// in the Schur complement's scratch.
+struct Work {
+    /// R = σμZ − X − corr per block, and its rows.
+    r: Vec<DMatrix<f64>>,
+    rl: Vec<f64>,
+    /// Products of one block (X ΔS, ΔX ΔS).
+    prod: Vec<DMatrix<f64>>,
+    /// The matrix variables of a y (or Δy).
+    xs: Vec<DMatrix<f64>>,
+    /// 𝒜 of something, and the refinement's correction.
+    adj: Vec<f64>,
+    delta: Vec<f64>,
+    /// A refined direction under test.
+    trial: Direction,
+    /// Cholesky scratch of [`inverse_into`].
+    l: DMatrix<f64>,
+    /// The Schur complement's scratch.
+    schur: SchurScratch,
+}
+
+impl Work {
+    fn new(prog: &MarginProgram) -> Self {
+        let blocks = || prog.blocks.iter().map(|b| DMatrix::zeros(b.dim, b.dim)).collect::<Vec<_>>();
+        Self {
+            r: blocks(),
+            rl: vec![0.0; prog.lp.len()],
+            prod: blocks(),
+            xs: prog.vars.iter().map(|v| DMatrix::zeros(v.rows, v.cols)).collect(),
+            adj: vec![0.0; prog.m],
+            delta: vec![0.0; prog.m],
+            trial: Direction::zeros(prog),
+            l: DMatrix::zeros(0, 0),
+            schur: SchurScratch::default(),
+        }
+    }
+}
+
 impl MarginProgram {
-    /// The HKM direction for target σμ and second-order correction `corr` (of the predictor).
+    /// ΔS = −F(Δy), Δs = −gᵀΔy, ΔX = R − X ΔS Z and Δx = r_l − x Δs / s of `out.dy`, into
+    /// `out` (R in `w.r`).
+    fn finish_into(
+        &self,
+        w: &mut Work,
+        out: &mut Direction,
+        x: &[DMatrix<f64>],
+        xl: &[f64],
+        sl: &[f64],
+        z: &[DMatrix<f64>],
+    ) {
+        self.var_values_into(&out.dy, &mut w.xs);
+        for (k, b) in self.blocks.iter().enumerate() {
+            self.apply_block_into(b, &w.xs, &out.dy, &mut out.ds[k]);
+            out.ds[k].neg_mut();
+            // R − X ΔS Z by two in-place products.
+            gemm_small(&mut w.prod[k], 1.0, &x[k], &out.ds[k], 0.0);
+            out.dx[k].copy_from(&w.r[k]);
+            gemm_small(&mut out.dx[k], -1.0, &w.prod[k], &z[k], 1.0);
+        }
+        for (l, row) in self.lp.iter().enumerate() {
+            out.dsl[l] = -Self::apply_row(row, &out.dy);
+            out.dxl[l] = w.rl[l] - xl[l] * out.dsl[l] / sl[l];
+        }
+    }
+
+    /// The HKM direction for target σμ and second-order correction `corr` (of the
+    /// predictor), into `out`.
     #[allow(clippy::too_many_arguments)]
     fn direction(
         &self,
+        w: &mut Work,
+        out: &mut Direction,
         chol: &DenseCholesky,
         rp: &[f64],
         x: &[DMatrix<f64>],
         xl: &[f64],
         sl: &[f64],
-        f: &Factors,
+        z: &[DMatrix<f64>],
         sigma_mu: f64,
         corr: Option<&Direction>,
         defect_floor: f64,
-    ) -> Direction {
+    ) {
         // R = σμ Z − X − corr, corr = ΔX_a ΔS_a Z (blocks), Δx_a Δs_a / s (rows).
-        let r: Vec<DMatrix<f64>> = (0..self.blocks.len())
-            .map(|k| {
-                let mut rk = &f.z[k] * sigma_mu;
-                rk -= &x[k];
-                if let Some(c) = corr {
-                    let dxds = &c.dx[k] * &c.ds[k];
-                    rk.gemm(-1.0, &dxds, &f.z[k], 1.0);
-                }
-                rk
-            })
-            .collect();
-        let rl: Vec<f64> = (0..self.lp.len())
-            .map(|l| {
-                let mut v = sigma_mu / sl[l] - xl[l];
-                if let Some(c) = corr {
-                    v -= c.dxl[l] * c.dsl[l] / sl[l];
-                }
-                v
-            })
-            .collect();
-        let ar = self.adjoint(&r, &rl);
-        let mut dy: Vec<f64> = rp.iter().zip(&ar).map(|(a, b)| a - b).collect();
-        chol.solve(&mut dy);
+        for k in 0..self.blocks.len() {
+            let rk = &mut w.r[k];
+            rk.zip_zip_apply(&z[k], &x[k], |r, z, x| *r = sigma_mu * z - x);
+            if let Some(c) = corr {
+                gemm_small(&mut w.prod[k], 1.0, &c.dx[k], &c.ds[k], 0.0);
+                gemm_small(rk, -1.0, &w.prod[k], &z[k], 1.0);
+            }
+        }
+        for l in 0..self.lp.len() {
+            let mut v = sigma_mu / sl[l] - xl[l];
+            if let Some(c) = corr {
+                v -= c.dxl[l] * c.dsl[l] / sl[l];
+            }
+            w.rl[l] = v;
+        }
+        let mut ar = std::mem::take(&mut w.adj);
+        self.adjoint_into(&w.r, &w.rl, &mut ar);
+        for ((d, a), b) in out.dy.iter_mut().zip(rp).zip(&ar) {
+            *d = a - b;
+        }
+        w.adj = ar;
+        chol.solve(&mut out.dy);
         // ΔS, ΔX of a Δy; then iterative refinement against the operator itself (not M):
         // the defect r_p − 𝒜(ΔX) is what the step leaves of the primal residual, and near the
         // optimum M is ill-conditioned enough for one solve to leave it above the tolerance.
-        let finish = |dy: &[f64]| {
-            let (fdy, fdyl) = self.apply_linear(dy);
-            let ds: Vec<DMatrix<f64>> = fdy.into_iter().map(|m| -m).collect();
-            let dsl: Vec<f64> = fdyl.into_iter().map(|v| -v).collect();
-            let dxt: Vec<DMatrix<f64>> = (0..self.blocks.len())
-                .map(|k| {
-                    // R − X ΔS Z by two in-place products (no temporaries beyond X ΔS).
-                    let xds = &x[k] * &ds[k];
-                    let mut out = r[k].clone();
-                    out.gemm(-1.0, &xds, &f.z[k], 1.0);
-                    out
-                })
-                .collect();
-            let dxl: Vec<f64> = (0..self.lp.len()).map(|l| rl[l] - xl[l] * dsl[l] / sl[l]).collect();
-            (ds, dsl, dxt, dxl)
-        };
-        let defect = |d: &(Vec<DMatrix<f64>>, Vec<f64>, Vec<DMatrix<f64>>, Vec<f64>)| -> Vec<f64> {
-            let a = self.adjoint(&d.2, &d.3);
-            rp.iter().zip(&a).map(|(r, a)| r - a).collect()
-        };
+        self.finish_into(w, out, x, xl, sl, z);
         let norm = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-        let mut cur = finish(&dy);
         // Refined only where it matters: once the residual is small, rounding in the solve
         // is of its order (early on the defect is 10⁻¹² of a residual of order 1).
         if norm(rp) > REFINE_BELOW {
-            let (ds, dsl, mut dx, dxl) = cur;
-            dx.iter_mut().for_each(sym_in_place);
-            return Direction { dx, dxl, dy, ds, dsl };
+            out.dx.iter_mut().for_each(sym_in_place);
+            return;
         }
-        let mut cur_defect = defect(&cur);
+        // The defect of `out` in w.delta.
+        let defect = |prog: &Self, d: &Direction, adj: &mut Vec<f64>, into: &mut Vec<f64>| {
+            prog.adjoint_into(&d.dx, &d.dxl, adj);
+            for ((o, r), a) in into.iter_mut().zip(rp).zip(adj.iter()) {
+                *o = r - a;
+            }
+        };
+        let (mut adj, mut cur_defect) = (std::mem::take(&mut w.adj), std::mem::take(&mut w.delta));
+        defect(self, out, &mut adj, &mut cur_defect);
+        let mut next_defect = vec![0.0; self.m];
         for _ in 0..3 {
             let before = norm(&cur_defect);
             // Refining is pointless below `defect_floor`: a defect that small leaves the next
@@ -1120,21 +1316,30 @@ impl MarginProgram {
             if before <= 1e-3 * norm(rp).max(1e-300) || before <= defect_floor {
                 break;
             }
-            let mut delta = cur_defect.clone();
-            chol.solve(&mut delta);
-            let trial: Vec<f64> = dy.iter().zip(&delta).map(|(a, b)| a + b).collect();
-            let next = finish(&trial);
-            let next_defect = defect(&next);
-            if norm(&next_defect) >= before {
+            let mut trial = std::mem::replace(
+                &mut w.trial,
+                Direction { dx: Vec::new(), dxl: Vec::new(), dy: Vec::new(), ds: Vec::new(), dsl: Vec::new() },
+            );
+            trial.dy.copy_from_slice(&cur_defect);
+            chol.solve(&mut trial.dy);
+            for (t, d) in trial.dy.iter_mut().zip(&out.dy) {
+                *t += d;
+            }
+            self.finish_into(w, &mut trial, x, xl, sl, z);
+            defect(self, &trial, &mut adj, &mut next_defect);
+            let better = norm(&next_defect) < before;
+            if better {
+                std::mem::swap(out, &mut trial);
+                std::mem::swap(&mut cur_defect, &mut next_defect);
+            }
+            w.trial = trial;
+            if !better {
                 break;
             }
-            dy = trial;
-            cur = next;
-            cur_defect = next_defect;
         }
-        let (ds, dsl, mut dx, dxl) = cur;
-        dx.iter_mut().for_each(sym_in_place);
-        Direction { dx, dxl, dy, ds, dsl }
+        w.adj = adj;
+        w.delta = cur_defect;
+        out.dx.iter_mut().for_each(sym_in_place);
     }
 
     /// The largest of `reach`, `reach·q`, `reach·q²`, … (below the linear rows' limit) that
@@ -1155,7 +1360,7 @@ impl MarginProgram {
             // One buffer per block for every attempt (the attempts allocate nothing).
             let mut buf = DMatrix::zeros(0, 0);
             for (mk, dk) in m.iter().zip(dm) {
-                buf.resize_mut(mk.nrows(), mk.ncols(), 0.0);
+                square(&mut buf, mk.nrows());
                 let mut tries = 0;
                 while tries < 400 && !positive_definite(&mut buf, mk, dk, a) {
                     a *= q;
@@ -1225,14 +1430,20 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
     }
     y[prog.t] = smallest - 1.0;
     let (mut s, mut sl) = prog.slacks(&y);
-    let Some(mut fac) = factor_slacks(&s) else {
+    let mut w = Work::new(&prog);
+    // Z = S⁻¹ of the iterate, and the trial point of a dual step.
+    let mut z: Vec<DMatrix<f64>> = s.clone();
+    if !factor_slacks_into(&mut z, &mut w.l, &s) {
         return Solution::failed(
             p,
             LmiStatus::NumericalError,
             "interior-point start: a slack is not positive definite".into(),
         );
-    };
-    let mut x: Vec<DMatrix<f64>> = fac.z.clone();
+    }
+    let (mut yn, mut sn, mut sln, mut zn) = (y.clone(), s.clone(), sl.clone(), z.clone());
+    let (mut pred, mut dir) = (Direction::zeros(&prog), Direction::zeros(&prog));
+    let (mut ax, mut rp, mut d) = (vec![0.0; prog.m], vec![0.0; prog.m], vec![0.0; prog.lp.len()]);
+    let mut x: Vec<DMatrix<f64>> = z.clone();
     let mut xl: Vec<f64> = sl.iter().map(|v| 1.0 / v).collect();
     // Scaled so that the t-component of 𝒜(X) is already b_t = 1 (still centred: XS = I/τ).
     let tau = prog.adjoint(&x, &xl)[prog.t];
@@ -1260,8 +1471,10 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
     let mut gamma = 0.9;
     let mut note = None;
     for _ in 0..=settings.max_iter {
-        let ax = prog.adjoint(&x, &xl);
-        let rp: Vec<f64> = b.iter().zip(&ax).map(|(b, a)| b - a).collect();
+        prog.adjoint_into(&x, &xl, &mut ax);
+        for ((r, b), a) in rp.iter_mut().zip(&b).zip(&ax) {
+            *r = b - a;
+        }
         let pinf = rp.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
         let gap = inner(&x, &s, &xl, &sl);
         let t = y[prog.t];
@@ -1313,8 +1526,10 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         }
         iterations += 1;
         let mu = gap / nu;
-        let d: Vec<f64> = xl.iter().zip(&sl).map(|(x, s)| x / s).collect();
-        let mm = prog.schur(&x, &fac.z, &d);
+        for ((d, x), s) in d.iter_mut().zip(&xl).zip(&sl) {
+            *d = x / s;
+        }
+        let mm = prog.schur(&x, &z, &d, &mut w.schur);
         let chol = match DenseCholesky::new(mm.clone()) {
             Some(c) => c,
             None => {
@@ -1340,7 +1555,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         // What a step may leave of the primal residual without refinement: 1 % of the stopping
         // tolerance on ‖b − 𝒜(X)‖∞ / ‖X‖ (`pinf_rel` above).
         let defect_floor = 0.01 * tol * xnorm;
-        let pred = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, 0.0, None, defect_floor);
+        prog.direction(&mut w, &mut pred, &chol, &rp, &x, &xl, &sl, &z, 0.0, None, defect_floor);
         // The predictor's steps serve only μ_aff in σ: within a factor 0.8 is enough.
         let (ap, ad) = prog.shrunk_steps(&x, &s, &xl, &sl, &pred, 1.0, 0.8);
         // ⟨X + a_p ΔX, S + a_d ΔS⟩ expanded, without forming the trial point.
@@ -1350,7 +1565,7 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
             + ap * ad * inner(&pred.dx, &pred.ds, &pred.dxl, &pred.dsl))
             / nu;
         let sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
-        let dir = prog.direction(&chol, &rp, &x, &xl, &sl, &fac, sigma * mu, Some(&pred), defect_floor);
+        prog.direction(&mut w, &mut dir, &chol, &rp, &x, &xl, &sl, &z, sigma * mu, Some(&pred), defect_floor);
         let (ap_max, ad_max) = prog.shrunk_steps(&x, &s, &xl, &sl, &dir, 1.0 / gamma, 0.97);
         let ap = (gamma * ap_max).min(1.0);
         let mut ad = (gamma * ad_max).min(1.0);
@@ -1366,27 +1581,27 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
             *v += ap * d;
         }
         // Dual step: S recomputed from y (exactly feasible); shorten on a rounding failure.
-        let mut accepted = None;
+        let mut accepted = false;
         for _ in 0..30 {
-            let yn: Vec<f64> = y.iter().zip(&dir.dy).map(|(y, d)| y + ad * d).collect();
-            let (sn, sln) = prog.slacks(&yn);
-            if sln.iter().all(|v| *v > 0.0) {
-                if let Some(fn_) = factor_slacks(&sn) {
-                    accepted = Some((yn, sn, sln, fn_));
-                    break;
-                }
+            for ((v, y), d) in yn.iter_mut().zip(&y).zip(&dir.dy) {
+                *v = y + ad * d;
+            }
+            prog.slacks_into(&yn, &mut w.xs, &mut sn, &mut sln);
+            if sln.iter().all(|v| *v > 0.0) && factor_slacks_into(&mut zn, &mut w.l, &sn) {
+                accepted = true;
+                break;
             }
             ad *= 0.5;
         }
-        let Some((yn, sn, sln, fn_)) = accepted else {
+        if !accepted {
             status = LmiStatus::NumericalError;
             note = Some(format!("interior-point iteration {iterations}: no dual step keeps the slacks positive"));
             break;
-        };
-        y = yn;
-        s = sn;
-        sl = sln;
-        fac = fn_;
+        }
+        std::mem::swap(&mut y, &mut yn);
+        std::mem::swap(&mut s, &mut sn);
+        std::mem::swap(&mut sl, &mut sln);
+        std::mem::swap(&mut z, &mut zn);
         if ap.max(ad) < 1e-8 {
             stalls += 1;
             if stalls >= 3 {
@@ -1428,7 +1643,7 @@ mod tests {
     use super::*;
     use crate::lmi::model::{Affine, BlockLmi, lyapunov};
     use crate::lmi::solve::KktSolver;
-    use nalgebra::dmatrix;
+    use nalgebra::{Cholesky, dmatrix};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -1540,6 +1755,47 @@ mod tests {
         }
     }
 
+    /// The plain-loop product equals nalgebra's `C ← αAB + βC` to rounding, for every shape up
+    /// to the threshold and one above it (nalgebra's own path), β = 0 included (C's old
+    /// contents then never read, even NaN).
+    #[test]
+    fn the_small_product_is_a_gemm() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for (m, k, n) in [(1, 1, 1), (3, 5, 2), (10, 10, 10), (6, 1, 7), (32, 32, 32), (33, 4, 5)] {
+            let (a, b) = (random(&mut rng, m, k), random(&mut rng, k, n));
+            for (alpha, beta) in [(1.0, 0.0), (-1.0, 1.0), (0.5, -2.0)] {
+                let c0 = random(&mut rng, m, n);
+                let want = &a * &b * alpha + &c0 * beta;
+                let mut got = if beta == 0.0 { DMatrix::from_element(m, n, f64::NAN) } else { c0.clone() };
+                gemm_small(&mut got, alpha, &a, &b, beta);
+                let err = (&got - &want).amax();
+                assert!(err <= 1e-13 * (1.0 + want.amax()), "({m}, {k}, {n}) α = {alpha}, β = {beta}: {err:e}");
+            }
+        }
+    }
+
+    /// The in-place inverse of a positive definite S is nalgebra's Cholesky inverse to
+    /// rounding (and exactly symmetric), on both sides of the size threshold; an indefinite
+    /// or NaN S is refused.
+    #[test]
+    fn the_slack_inverse_is_the_cholesky_inverse() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let (mut z, mut l) = (DMatrix::zeros(0, 0), DMatrix::zeros(0, 0));
+        for n in [1, 2, 5, 10, 32, 40] {
+            let s = random_pd(&mut rng, n);
+            assert!(inverse_into(&mut z, &mut l, &s), "n = {n}");
+            let want = Cholesky::new(s.clone()).expect("positive definite").inverse();
+            let err = (&z - &want).amax();
+            assert!(err <= 1e-10 * want.amax(), "n = {n}: {err:e}");
+            assert_eq!(z, z.transpose(), "n = {n}: not symmetric");
+            let mut bad = s.clone();
+            bad[(n - 1, n - 1)] = -1.0 - s.amax() * n as f64;
+            assert!(!inverse_into(&mut z, &mut l, &bad), "n = {n}: indefinite accepted");
+            bad[(0, 0)] = f64::NAN;
+            assert!(!inverse_into(&mut z, &mut l, &bad), "n = {n}: NaN accepted");
+        }
+    }
+
     /// The allocation-free positive-definiteness test of the step lengths decides as
     /// nalgebra's Cholesky factorisation on M + aD for random symmetric M, D and a spread of
     /// a (both sides of the boundary), sizes 1 … 9.
@@ -1616,7 +1872,7 @@ mod tests {
             let d: Vec<f64> = prog.lp.iter().map(|_| rng.random_range(0.1..2.0)).collect();
             let fs: Vec<(Vec<DMatrix<f64>>, Vec<f64>)> =
                 (0..prog.m).map(|i| prog.apply_linear(&unit(prog.m, i))).collect();
-            let mm = prog.schur(&x, &z, &d);
+            let mm = prog.schur(&x, &z, &d, &mut SchurScratch::default());
             for i in 0..prog.m {
                 for j in 0..prog.m {
                     let mut e: f64 =
