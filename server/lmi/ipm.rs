@@ -754,12 +754,12 @@ enum SchurPath {
 }
 
 impl Block {
-    /// Whether this block's Schur contributions take [`schur_direct`]: work at most `limit`,
-    /// and more than one half (a block of one half, as a variable's bound `P − tI`, costs
-    /// the halves' path one small product).
+    /// Whether this block's Schur contributions take [`schur_direct`]: work at most `limit`
+    /// (a variable's bounds `P − tI`, `I − P`, one half each, take it too up to 11 × 11: on
+    /// the halves' path each cost five small products and a stack per iteration; route A's
+    /// design 3 % faster on one thread).
     fn direct_schur(&self, limit: usize) -> bool {
-        self.halves.len() != 1
-            && self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
+        self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
     }
 
     /// The path of this block: direct within `direct_flops`, else the Gram matrix up to
@@ -1295,7 +1295,8 @@ impl MarginProgram {
         let norm = |v: &[f64]| v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
         // Refined only where it matters: once the residual is small, rounding in the solve
         // is of its order (early on the defect is 10⁻¹² of a residual of order 1).
-        if norm(rp) > REFINE_BELOW {
+        // An infinite `defect_floor` asks for no refinement (the predictor's).
+        if norm(rp) > REFINE_BELOW || defect_floor == f64::INFINITY {
             out.dx.iter_mut().for_each(sym_in_place);
             return;
         }
@@ -1555,7 +1556,9 @@ pub(crate) fn solve_margin_program(p: &LmiProblem, settings: &LmiSettings) -> So
         // What a step may leave of the primal residual without refinement: 1 % of the stopping
         // tolerance on ‖b − 𝒜(X)‖∞ / ‖X‖ (`pinf_rel` above).
         let defect_floor = 0.01 * tol * xnorm;
-        prog.direction(&mut w, &mut pred, &chol, &rp, &x, &xl, &sl, &z, 0.0, None, defect_floor);
+        // The predictor is never applied: it only gives μ_aff (σ) and the corrector's
+        // second-order term, so it is not refined (the corrector, which is, is the step).
+        prog.direction(&mut w, &mut pred, &chol, &rp, &x, &xl, &sl, &z, 0.0, None, f64::INFINITY);
         // The predictor's steps serve only μ_aff in σ: within a factor 0.8 is enough.
         let (ap, ad) = prog.shrunk_steps(&x, &s, &xl, &sl, &pred, 1.0, 0.8);
         // ⟨X + a_p ΔX, S + a_d ΔS⟩ expanded, without forming the trial point.
