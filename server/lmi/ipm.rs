@@ -742,6 +742,11 @@ const DIRECT_SCHUR_FLOPS: usize = 20_000;
 /// above the threshold.
 const GRAM_SCHUR_DIM: usize = 12;
 
+/// Largest single-half block (a variable's bound) on the direct Schur path: route A's design
+/// (bounds of 6 × 6 and 2 × 2) 3 % faster on one thread than by halves; the observer LMI (17)
+/// at r = 8 (bounds of 8 × 8) took 2.30 ms direct against 1.87 ms by halves.
+const DIRECT_BOUND_DIM: usize = 6;
+
 /// How one block's Schur contributions are formed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum SchurPath {
@@ -754,12 +759,13 @@ enum SchurPath {
 }
 
 impl Block {
-    /// Whether this block's Schur contributions take [`schur_direct`]: work at most `limit`
-    /// (a variable's bounds `P − tI`, `I − P`, one half each, take it too up to 11 × 11: on
-    /// the halves' path each cost five small products and a stack per iteration; route A's
-    /// design 3 % faster on one thread).
+    /// Whether this block's Schur contributions take [`schur_direct`]: work at most `limit`,
+    /// and more than one half or at most [`DIRECT_BOUND_DIM`] rows (a variable's bounds
+    /// `P − tI`, `I − P`, one half each: the halves' path costs such a block one small product
+    /// pair, which wins from 8 × 8 up, while at n = 2 its set-up outweighs the product).
     fn direct_schur(&self, limit: usize) -> bool {
-        self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
+        (self.halves.len() != 1 || self.dim <= DIRECT_BOUND_DIM)
+            && self.sparse.as_ref().is_some_and(|sp| sp.rows.len().saturating_mul(self.dim * self.dim) <= limit)
     }
 
     /// The path of this block: direct within `direct_flops`, else the Gram matrix up to
