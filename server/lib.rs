@@ -24,6 +24,7 @@
 //! | shards of a batch and their merge | [`shard`] | §8 | — |
 //! | the batch as a Slurm job array | [`slurm`] | §8 | — |
 //! | HTTP API | [`api`] | — | — |
+//! | the compute pool (one pinned worker per CPU) | [`pool`] | — | — |
 //!
 //! The math modules (everything above `sim`) import no axum, tokio or rerun.
 
@@ -48,6 +49,7 @@ pub mod surfaces;
 pub mod api;
 pub mod cli;
 pub mod examples;
+pub mod pool;
 pub mod record;
 pub mod shard;
 pub mod sim;

@@ -279,6 +279,8 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Before anything uses rayon: one pinned worker per CPU (`ftsmc_studio::pool`).
+    let _pool = ftsmc_studio::pool::init_global_pool();
     let result = match cli.command {
         Some(Command::Design { file }) => run_design(&file),
         Some(Command::Export { format, file, out }) => run_export(format, &file, out.as_deref()),
@@ -392,6 +394,14 @@ fn run_server(config: ftsmc_studio::api::ServeConfig) -> Result<ExitCode, String
         )
         .with_writer(std::io::stderr)
         .try_init();
+    if let Some(pool) = ftsmc_studio::pool::setup() {
+        match &pool.unpinned_because {
+            None => {
+                tracing::info!(threads = pool.threads, cpus = ?pool.pinned_to, "compute pool: one worker pinned per CPU")
+            }
+            Some(why) => tracing::info!(threads = pool.threads, why, "compute pool: workers not pinned"),
+        }
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
