@@ -7,11 +7,11 @@
 //! period is woken by the busy one when work appears; a scheduler that packs wakees onto busy
 //! CPUs (this machine's guest kernel does: `sched_vcpu_pack`) then runs it on the waker's CPU,
 //! behind the waker, until a time slice or load balancing moves it — the fork runs
-//! serially. Measured on the 2-core VM (`examples`-style probe: a worker's `rayon::join`
-//! after 30 ms idle, the other half's start): 2.4–2.6 ms unpinned, 0.09 ms pinned. Route A's
-//! design over HTTP, alternating with another process as the speed benchmark runs it, goes
-//! from ≈ 4.2 to ≈ 3 ms. With work stealing a pinned worker costs nothing when its CPU is
-//! busy with something else: the other workers take its share.
+//! serially. Measured on the 2-core VM (a probe: `rayon::join` of a 4 ms task after 30 ms
+//! idle, when the other half started): 2.4–2.6 ms later unpinned, 0.09 ms pinned. Route A's
+//! design over HTTP, one request every 30 ms: median 6.2 → 4.9 ms and 6.9 → 6.4 ms in two
+//! pairs of runs (back to back, with no idle time, 3.2 → 3.1 ms). With work stealing a pinned
+//! worker costs little when its CPU is busy with something else: the others take its share.
 //!
 //! **When not.** `FTSMC_PIN_THREADS=0` (or `false`, `no`, `off`) builds the pool unpinned, as
 //! does a pool with more workers than allowed CPUs (`RAYON_NUM_THREADS` above the CPU count,
