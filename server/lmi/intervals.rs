@@ -18,7 +18,8 @@
 //! is solved first and, when certified, ends the search. A [`Claim::UpTo`] scan only needs
 //! its largest certified point, so it goes down from the top four delays at a time and
 //! stops below the first four that hold a certified one (the classic plant's Jensen chart:
-//! 8 scan solves instead of 24, the same h*); a [`Claim::Exactly`] scan solves every point.
+//! 8 scan solves instead of 24, the same h*); a [`Claim::Exactly`] scan decides every
+//! point, in the same chunks from the top (see below).
 //! For [`Claim::UpTo`] the upper end above the largest feasible grid point is refined by
 //! bisection; for
 //! [`Claim::Exactly`] consecutive feasible grid points form an interval and *both* ends are
@@ -45,15 +46,18 @@
 //!
 //! **A neighbour's certificate first.** A certified delay's variables often certify other
 //! delays too. For [`Claim::Exactly`] the cap is solved first, to optimality (the reported
-//! result whenever the last interval reaches it, so no solve is added), and its variables
-//! are tried at every other scan point before that point is solved; a bisection step tries
-//! the variables of the certified end of its bracket. A tried point that satisfies the
+//! result whenever the last interval reaches it, so no solve is added); the scan below it
+//! goes down four delays at a time, and every point of a chunk is first tried with the
+//! variables of the nearest certified delay above the chunk (the cap's for the first; a
+//! decide-mode solve's point certifies its neighbours below as often as the cap's
+//! optimum); a bisection step tries the variables of the certified end of its bracket. A tried point that satisfies the
 //! delay's own LMIs — rebuilt at that delay and checked independently like every point
 //! ([`super::LmiSettings::candidate`]) — certifies it without a solve (counted in `reused`,
 //! not in `solves`); one that does not is solved as before. So a delay is certified only by
 //! a proof at its own data, and the intervals are those of solving every point (route A's
-//! sliding motion: 10 of 17 scan points of Wirtinger's constant-delay criterion certified by
-//! the cap's variables). The choice of variables depends on the grid, never on the thread
+//! sliding motion: 12 of 17 scan points of Wirtinger's constant-delay criterion certified by
+//! a neighbour's variables, 10 of them by the cap's; 10 with the cap's variables alone).
+//! The choice of variables depends on the grid and the fixed chunk, never on the thread
 //! count.
 //!
 //! **Known-uncertifiable delays are not solved.** [`certified_intervals_pruned`] takes a
@@ -132,9 +136,10 @@ pub struct CertifiedIntervals {
 /// Default grid of the scan.
 pub const DEFAULT_GRID: usize = 40;
 
-/// Delays a [`Claim::UpTo`] scan solves at a time, from the top down (module doc). Fixed,
-/// not the thread count, so that which delays are solved does not depend on the machine.
-const UP_TO_CHUNK: usize = 4;
+/// Delays a scan solves at a time, from the top down (module doc). Fixed, not the thread
+/// count, so that which delays are solved, and with which candidate, does not depend on the
+/// machine.
+const SCAN_CHUNK: usize = 4;
 
 /// The solve of a delay the search only needs decided, given the variables of a certified
 /// neighbouring delay to try first ([`super::LmiSettings::candidate`]), if any.
@@ -390,18 +395,19 @@ pub fn certified_intervals_deciding(
         Claim::UpTo => (None, None),
     };
     let below = hs.len() - usize::from(cap.is_some());
-    let decide_at = |h: f64| (!(f.known_uncertifiable)(h)).then(|| (f.solve)(h, candidate.as_ref()));
-    // Claim::UpTo needs only the largest certified scan point: the scan goes down from the
-    // top in chunks of UP_TO_CHUNK delays (in parallel within a chunk) and stops below the
+    let decide_at = |h: f64, c: Option<&Arc<Candidate>>| (!(f.known_uncertifiable)(h)).then(|| (f.solve)(h, c));
+    // Both claims scan from the top down in chunks of SCAN_CHUNK delays (in parallel within a
+    // chunk). Claim::UpTo needs only the largest certified scan point, so it stops below the
     // first chunk that certifies one; `from` is the lowest point examined. Claim::Exactly
-    // needs every point.
+    // needs every point: a chunk's candidate is the variables of the nearest certified delay
+    // above it (the cap's for the first chunk).
     let (mut solved, from): (Vec<Option<LmiResult>>, usize) = match claim {
         Claim::UpTo => {
             let mut solved = vec![None; below];
             let mut hi = below;
             while hi > 0 {
-                let lo = hi.saturating_sub(UP_TO_CHUNK);
-                let chunk: Vec<Option<LmiResult>> = hs[lo..hi].par_iter().map(|&h| decide_at(h)).collect();
+                let lo = hi.saturating_sub(SCAN_CHUNK);
+                let chunk: Vec<Option<LmiResult>> = hs[lo..hi].par_iter().map(|&h| decide_at(h, None)).collect();
                 let found = chunk.iter().flatten().any(LmiResult::is_feasible);
                 for (slot, r) in solved[lo..hi].iter_mut().zip(chunk) {
                     *slot = r;
@@ -413,7 +419,25 @@ pub fn certified_intervals_deciding(
             }
             (solved, hi)
         }
-        Claim::Exactly => (hs[..below].par_iter().map(|&h| decide_at(h)).collect(), 0),
+        Claim::Exactly => {
+            let mut solved = vec![None; below];
+            let mut near = candidate.clone();
+            let mut hi = below;
+            while hi > 0 {
+                let lo = hi.saturating_sub(SCAN_CHUNK);
+                let c = near.clone();
+                let chunk: Vec<Option<LmiResult>> = hs[lo..hi].par_iter().map(|&h| decide_at(h, c.as_ref())).collect();
+                // The lowest certified delay of the chunk is the nearest one above the next.
+                if let Some(c) = chunk.iter().flatten().find(|r| r.is_feasible()).and_then(candidate_of) {
+                    near = Some(c);
+                }
+                for (slot, r) in solved[lo..hi].iter_mut().zip(chunk) {
+                    *slot = r;
+                }
+                hi = lo;
+            }
+            (solved, 0)
+        }
     };
     solved.extend(cap);
     for (h, r) in hs.iter().zip(&solved).skip(from) {
@@ -638,6 +662,31 @@ mod tests {
         assert_eq!(one.result.margin.to_bits(), four.result.margin.to_bits());
         assert_eq!(one.result.variables, four.result.variables);
         assert!(!one.intervals.is_empty());
+        // With decide-mode solves and the neighbours' candidates (route A's sliding motion,
+        // as the delay chart searches it): the same again, reused points included.
+        let (a, ad) = (dmatrix![-2.0, 0.0; 0.0, -3.0], dmatrix![0.1, 0.048; -0.208, -0.1]);
+        let d = LmiSettings { stop_when_certified: true, ..s.clone() };
+        let run = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            pool.install(|| {
+                certified_intervals_deciding(
+                    "wirtinger",
+                    Claim::Exactly,
+                    5.0,
+                    1e-3,
+                    16,
+                    &|h, c| wirtinger_constant(&a, &ad, h, &LmiSettings { candidate: c.cloned(), ..d.clone() }),
+                    &|h| wirtinger_constant(&a, &ad, h, &s),
+                    &|_| false,
+                )
+            })
+        };
+        let (one, four) = (run(1), run(4));
+        assert!(one.reused > 0 && !one.intervals.is_empty(), "{one:?}");
+        assert_eq!(one.intervals, four.intervals);
+        assert_eq!((one.solves, one.reused, one.undecided_solves), (four.solves, four.reused, four.undecided_solves));
+        assert_eq!(one.result.margin.to_bits(), four.result.margin.to_bits());
+        assert_eq!(one.result.variables, four.result.variables);
     }
 
     /// Φ(h) of the constant-delay Wirtinger criterion (Seuret & Gouaisbaut 2013) for n = 2,
@@ -770,6 +819,57 @@ mod tests {
         assert_eq!(solved.len(), 1 + 8 + 9, "{solved:?}");
         assert_eq!(r.solves as usize, solved.len());
         assert!(solved.iter().all(|&h| h > 2.4 - 1e-9), "solved below the certified chunk: {solved:?}");
+    }
+
+    /// A [`Claim::Exactly`] scan goes down from the cap four delays at a time, each chunk
+    /// trying the variables of the nearest certified delay above it: on a criterion that
+    /// holds everywhere, whose "solve" at h yields the variables {h} and whose candidate
+    /// {c} certifies h without a solve only when |c − h| ≤ 0.5 (cap 4, grid 8: scan points
+    /// 1e-3, 0.5, …, 3.5), the first chunk (2, 2.5, 3, 3.5) gets the cap's {4} and reuses it
+    /// at 3.5 only; the next (1e-3, 0.5, 1, 1.5) gets {2}, the lowest certified delay of the
+    /// chunk above, and reuses it at 1.5 only. The cap's optimal solve, six decide solves,
+    /// two reused points — by hand from the rule — on one thread and on four alike.
+    #[test]
+    fn an_exactly_scan_tries_the_nearest_certified_delay_above() {
+        use std::sync::Mutex;
+        let fake = |h: f64, iterations: u32| {
+            let mut r = LmiResult::not_solved("fake", "a criterion of known feasible set");
+            (r.feasible, r.decided, r.iterations) = (Some(true), true, iterations);
+            r.status =
+                if iterations == 0 { crate::lmi::LmiStatus::FeasiblePoint } else { crate::lmi::LmiStatus::Solved };
+            r.variables.insert("h".into(), crate::lmi::VarValue::Scalar(h));
+            r
+        };
+        let run = |threads: usize| {
+            let tried = Mutex::new(Vec::new());
+            let decide = |h: f64, c: Option<&Arc<Candidate>>| {
+                let c = c.and_then(|c| c["h"].as_scalar());
+                tried.lock().expect("lock").push((h, c));
+                match c {
+                    Some(c) if (c - h).abs() <= 0.5 => fake(c, 0),
+                    _ => fake(h, 3),
+                }
+            };
+            let optimal = |h: f64| fake(h, 3);
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
+            let r = pool.install(|| {
+                certified_intervals_deciding("fake", Claim::Exactly, 4.0, 1e-3, 8, &decide, &optimal, &|_| false)
+            });
+            let mut tried = tried.into_inner().expect("lock");
+            tried.sort_by(|a, b| a.0.total_cmp(&b.0));
+            (r, tried)
+        };
+        for threads in [1, 4] {
+            let (r, tried) = run(threads);
+            let expect: Vec<(f64, Option<f64>)> = [(1e-3, 2.0), (0.5, 2.0), (1.0, 2.0), (1.5, 2.0)]
+                .into_iter()
+                .chain([(2.0, 4.0), (2.5, 4.0), (3.0, 4.0), (3.5, 4.0)])
+                .map(|(h, c)| (h, Some(c)))
+                .collect();
+            assert_eq!(tried, expect, "{threads} thread(s)");
+            assert_eq!((r.solves, r.reused), (1 + 6, 2), "{threads} thread(s): {r:?}");
+            assert_eq!(r.intervals, vec![[1e-3, 4.0]]);
+        }
     }
 
     /// A [`Claim::Exactly`] cap whose optimal solve ends undecided gets the decide-mode solve
