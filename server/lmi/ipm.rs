@@ -1177,12 +1177,11 @@ struct Direction {
 impl Direction {
     /// Zeros shaped like the program's blocks, rows and unknowns.
     fn zeros(prog: &MarginProgram) -> Self {
-        let blocks = || prog.blocks.iter().map(|b| DMatrix::zeros(b.dim, b.dim)).collect::<Vec<_>>();
         Self {
-            dx: blocks(),
+            dx: prog.zero_blocks(),
             dxl: vec![0.0; prog.lp.len()],
             dy: vec![0.0; prog.m],
-            ds: blocks(),
+            ds: prog.zero_blocks(),
             dsl: vec![0.0; prog.lp.len()],
         }
     }
@@ -1212,11 +1211,10 @@ struct Work {
 
 impl Work {
     fn new(prog: &MarginProgram) -> Self {
-        let blocks = || prog.blocks.iter().map(|b| DMatrix::zeros(b.dim, b.dim)).collect::<Vec<_>>();
         Self {
-            r: blocks(),
+            r: prog.zero_blocks(),
             rl: vec![0.0; prog.lp.len()],
-            prod: blocks(),
+            prod: prog.zero_blocks(),
             xs: prog.vars.iter().map(|v| DMatrix::zeros(v.rows, v.cols)).collect(),
             adj: vec![0.0; prog.m],
             delta: vec![0.0; prog.m],
@@ -1228,6 +1226,11 @@ impl Work {
 }
 
 impl MarginProgram {
+    /// One zero matrix per PSD block, shaped like it (the buffers of [`Direction`], [`Work`]).
+    fn zero_blocks(&self) -> Vec<DMatrix<f64>> {
+        self.blocks.iter().map(|b| DMatrix::zeros(b.dim, b.dim)).collect()
+    }
+
     /// ΔS = −F(Δy), Δs = −gᵀΔy, ΔX = R − X ΔS Z and Δx = r_l − x Δs / s of `out.dy`, into
     /// `out` (R in `w.r`).
     fn finish_into(
