@@ -50,8 +50,8 @@
 //! goes down four delays at a time, and every point of a chunk is first tried with the
 //! variables of the nearest certified delay above the chunk (the cap's for the first; a
 //! decide-mode solve's point certifies its neighbours below as often as the cap's
-//! optimum); a bisection step tries the variables of the certified end of its bracket. A tried point that satisfies the
-//! delay's own LMIs — rebuilt at that delay and checked independently like every point
+//! optimum); a bisection step tries the variables of the certified end of its bracket. A
+//! tried point that satisfies the delay's own LMIs — rebuilt at that delay and checked independently like every point
 //! ([`super::LmiSettings::candidate`]) — certifies it without a solve (counted in `reused`,
 //! not in `solves`); one that does not is solved as before. So a delay is certified only by
 //! a proof at its own data, and the intervals are those of solving every point (route A's
@@ -401,43 +401,32 @@ pub fn certified_intervals_deciding(
     // first chunk that certifies one; `from` is the lowest point examined. Claim::Exactly
     // needs every point: a chunk's candidate is the variables of the nearest certified delay
     // above it (the cap's for the first chunk).
-    let (mut solved, from): (Vec<Option<LmiResult>>, usize) = match claim {
-        Claim::UpTo => {
-            let mut solved = vec![None; below];
-            let mut hi = below;
-            while hi > 0 {
-                let lo = hi.saturating_sub(SCAN_CHUNK);
-                let chunk: Vec<Option<LmiResult>> = hs[lo..hi].par_iter().map(|&h| decide_at(h, None)).collect();
-                let found = chunk.iter().flatten().any(LmiResult::is_feasible);
-                for (slot, r) in solved[lo..hi].iter_mut().zip(chunk) {
-                    *slot = r;
-                }
-                hi = lo;
-                if found {
-                    break;
-                }
-            }
-            (solved, hi)
-        }
-        Claim::Exactly => {
-            let mut solved = vec![None; below];
-            let mut near = candidate.clone();
-            let mut hi = below;
-            while hi > 0 {
-                let lo = hi.saturating_sub(SCAN_CHUNK);
-                let c = near.clone();
-                let chunk: Vec<Option<LmiResult>> = hs[lo..hi].par_iter().map(|&h| decide_at(h, c.as_ref())).collect();
-                // The lowest certified delay of the chunk is the nearest one above the next.
-                if let Some(c) = chunk.iter().flatten().find(|r| r.is_feasible()).and_then(candidate_of) {
+    let (mut solved, from): (Vec<Option<LmiResult>>, usize) = {
+        let mut solved = vec![None; below];
+        // Claim::UpTo reaches here without a candidate and never takes one.
+        let mut near = candidate.clone();
+        let mut hi = below;
+        while hi > 0 {
+            let lo = hi.saturating_sub(SCAN_CHUNK);
+            let c = near.clone();
+            let chunk: Vec<Option<LmiResult>> = hs[lo..hi].par_iter().map(|&h| decide_at(h, c.as_ref())).collect();
+            // The lowest certified delay of the chunk, the nearest one above the next.
+            let lowest = chunk.iter().flatten().find(|r| r.is_feasible());
+            let found = lowest.is_some();
+            if claim == Claim::Exactly {
+                if let Some(c) = lowest.and_then(candidate_of) {
                     near = Some(c);
                 }
-                for (slot, r) in solved[lo..hi].iter_mut().zip(chunk) {
-                    *slot = r;
-                }
-                hi = lo;
             }
-            (solved, 0)
+            for (slot, r) in solved[lo..hi].iter_mut().zip(chunk) {
+                *slot = r;
+            }
+            hi = lo;
+            if found && claim == Claim::UpTo {
+                break;
+            }
         }
+        (solved, hi)
     };
     solved.extend(cap);
     for (h, r) in hs.iter().zip(&solved).skip(from) {
